@@ -1,0 +1,116 @@
+"""Pinhole zoom camera: intrinsics K(f), projection, pixel Jacobians (SPEC §1–2).
+
+Conventions: camera frame x right, y down, z along the optical axis; normalized point m = P_C / Z,
+inverse depth ε = 1/Z, pixel point p = K m. Twists v_c = (v, ω) are expressed in the camera frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ConfigError, GeometryError
+
+
+@dataclass(frozen=True)
+class ZoomCamera:
+    """Intrinsics of eq. (3) with a variable focal length f (m).
+
+    K(f) = [[f ku, −f ku cot θ, u0], [0, f kv / sin θ, v0], [0, 0, 1]]; the image is ``width`` ×
+    ``height`` pixels and the lens reaches f ∈ ``f_range``.
+    """
+
+    ku: float = 20000.0
+    kv: float = 20000.0
+    u0: float = 256.0
+    v0: float = 256.0
+    theta: float = np.pi / 2
+    width: float = 512.0
+    height: float = 512.0
+    f_range: tuple[float, float] = (0.005, 0.05)
+
+    def __post_init__(self) -> None:
+        if not (self.ku > 0 and self.kv > 0):
+            raise ConfigError(f"camera: ku and kv must be positive (got ku={self.ku}, kv={self.kv})")
+        if not 0 < self.theta < np.pi:
+            raise ConfigError(f"camera: the axis angle theta must be in (0, π) rad (got {self.theta})")
+        if not (self.width > 0 and self.height > 0):
+            raise ConfigError(f"camera: the image size must be positive (got {self.width}×{self.height})")
+        lo, hi = self.f_range
+        if not 0 < lo < hi:
+            raise ConfigError(f"camera: the lens range f_range must satisfy 0 < min < max (got {self.f_range})")
+
+    def check_focal_length(self, f: float, what: str = "f") -> float:
+        """Return ``f`` if it lies in the lens range, else raise :class:`ConfigError`."""
+        lo, hi = self.f_range
+        if not lo <= f <= hi:
+            raise ConfigError(f"{what} = {f * 1e3:g} mm is outside the lens range [{lo * 1e3:g}, {hi * 1e3:g}] mm")
+        return f
+
+    def intrinsics(self, f: float) -> np.ndarray:
+        """K(f), 3×3 upper triangular."""
+        return np.array([
+            [f * self.ku, -f * self.ku / np.tan(self.theta), self.u0],
+            [0.0, f * self.kv / np.sin(self.theta), self.v0],
+            [0.0, 0.0, 1.0],
+        ])
+
+    def intrinsics_rate(self) -> np.ndarray:
+        """∂K/∂f (independent of f)."""
+        return np.array([
+            [self.ku, -self.ku / np.tan(self.theta), 0.0],
+            [0.0, self.kv / np.sin(self.theta), 0.0],
+            [0.0, 0.0, 0.0],
+        ])
+
+    def project(self, points_C: np.ndarray, f: float) -> np.ndarray:
+        """Homogeneous pixel points p = K P_C / Z (n×3); raises if a point is not in front of the camera."""
+        Z = points_C[:, 2]
+        if np.any(Z <= 1e-9):
+            i = int(np.argmin(Z))
+            raise GeometryError(f"point {i + 1} is behind the camera (depth Z = {Z[i]:.4g} m)")
+        return (points_C / Z[:, None]) @ self.intrinsics(f).T
+
+    def inside(self, p: np.ndarray) -> np.ndarray:
+        """Boolean mask of the points with 0 ≤ u ≤ W and 0 ≤ v ≤ H."""
+        return (p[:, 0] >= 0) & (p[:, 0] <= self.width) & (p[:, 1] >= 0) & (p[:, 1] <= self.height)
+
+    def border_distance(self, p: np.ndarray) -> float:
+        """δ = min over all points of min(u, v, W − u, H − v) (px); negative when a point is outside."""
+        u, v = p[:, 0], p[:, 1]
+        return float(min(u.min(), v.min(), (self.width - u).min(), (self.height - v).min()))
+
+
+def interaction_matrix(m: np.ndarray, eps: np.ndarray) -> np.ndarray:
+    """L(m, ε) of each normalized point, stacked n×2×6 (the zero third row is dropped).
+
+    L = [[−ε, 0, ε x, x y, −(1+x²), y], [0, −ε, ε y, 1+y², −x y, −x]].
+    """
+    x, y = m[:, 0], m[:, 1]
+    L = np.empty((len(m), 2, 6))
+    L[:, 0, 0] = -eps
+    L[:, 0, 1] = 0.0
+    L[:, 0, 2] = eps * x
+    L[:, 0, 3] = x * y
+    L[:, 0, 4] = -(1.0 + x * x)
+    L[:, 0, 5] = y
+    L[:, 1, 0] = 0.0
+    L[:, 1, 1] = -eps
+    L[:, 1, 2] = eps * y
+    L[:, 1, 3] = 1.0 + y * y
+    L[:, 1, 4] = -x * y
+    L[:, 1, 5] = -x
+    return L
+
+
+def pixel_jacobians(p: np.ndarray, K: np.ndarray, eps: np.ndarray) -> np.ndarray:
+    """J_i = K · L(m_i, ε_i) for pixel points p (n×3), stacked n×2×6: ṗ_i = J_i v_c."""
+    m = np.linalg.solve(K, p.T).T
+    return np.einsum("ab,nbj->naj", K[:2, :2], interaction_matrix(m, eps))
+
+
+def zoom_jacobian(p: np.ndarray, K: np.ndarray, dK_df: np.ndarray) -> np.ndarray:
+    """∂p_i/∂f = (∂K/∂f) m_i, stacked n×2."""
+    m = np.linalg.solve(K, p.T).T
+    return m @ dK_df[:2].T

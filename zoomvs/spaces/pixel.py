@@ -1,0 +1,20 @@
+"""Classical pixel IBVS features (SPEC §3.3): s = (u_1, v_1, …, u_n, v_n). Not K-invariant: valid only
+when the desired image was taken with the current intrinsics. The ablation baseline."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import FeatureSpace
+
+
+class PixelSpace(FeatureSpace):
+    name = "pixel"
+    invariant = False
+
+    def features(self, p: np.ndarray) -> np.ndarray:
+        return p[:, :2].ravel()
+
+    def sensitivity(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n = len(p)
+        return self.features(p), np.eye(2 * n).reshape(2 * n, n, 2)

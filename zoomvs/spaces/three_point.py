@@ -1,0 +1,91 @@
+"""Three-point projective invariant space (the paper, eqs. 4–11; SPEC §3.1).
+
+Q = [p_r1 p_r2 p_r3] from three reference points, q_i = Q⁻¹ p_i = M⁻¹ m_i. Q's third row is (1, 1, 1),
+so Σ_j q_ji = 1 and the references map to e1, e2, e3; s stacks the three entries of q_i of every other
+point. dq_i = Q⁻¹ (dp_i − Σ_j q_ji dp_rj).
+
+q is unchanged by any affine image map, a rotation about the optical axis included: the ω_z column of
+its Jacobian is identically zero (the "literal" variant). ``with_angle`` appends the image angle
+θ12 = atan2(v2 − v1, u2 − u1) of the segment p_r1 → p_r2, which observes that rotation and is invariant
+to zoom (not to aspect-ratio or skew changes); its error is wrapped to (−π, π].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import GeometryError
+from .base import FeatureSpace
+
+
+def normalized_condition(points: np.ndarray) -> float:
+    """Condition number of [p1 p2 p3] after Hartley normalization (centroid at 0, mean distance √2):
+    1 for an equilateral triangle, ∞ for collinear points; scale-, translation- and rotation-free."""
+    xy = points[:, :2] - points[:, :2].mean(axis=0)
+    scale = np.sqrt(2.0) / max(np.linalg.norm(xy, axis=1).mean(), 1e-300)
+    Q = np.vstack((xy.T * scale, np.ones(3)))
+    sv = np.linalg.svd(Q, compute_uv=False)
+    return float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+
+
+class ThreePointSpace(FeatureSpace):
+    """Parameters: ``references`` (three 0-based point indices), ``with_angle``, ``max_condition`` (of
+    the normalized reference triangle, see :func:`normalized_condition`), ``angle_weight``."""
+
+    def __init__(self, references: tuple[int, int, int] = (0, 1, 2), with_angle: bool = False,
+                 max_condition: float = 100.0, angle_weight: float = 1.0) -> None:
+        if len(set(references)) != 3:
+            raise GeometryError(f"three-point space: the references must be three distinct points (got {references})")
+        self.references = tuple(int(r) for r in references)
+        self.with_angle = with_angle
+        self.max_condition = max_condition
+        self.angle_weight = angle_weight
+        self.name = "three-point-angle" if with_angle else "three-point"
+
+    def validate(self, p: np.ndarray, image: str) -> None:
+        if max(self.references) >= len(p):
+            raise GeometryError(f"three-point space: reference index {max(self.references) + 1} but the target has {len(p)} points")
+        cond = normalized_condition(p[list(self.references)])
+        if not cond <= self.max_condition:
+            a, b, c = (r + 1 for r in self.references)
+            raise GeometryError(
+                f"reference points {a}, {b}, {c} are collinear or nearly so in the {image} image "
+                f"(condition number {cond:.3g} > {self.max_condition:g}); choose other reference points")
+
+    def _others(self, n: int) -> np.ndarray:
+        return np.setdiff1d(np.arange(n), self.references)
+
+    def features(self, p: np.ndarray) -> np.ndarray:
+        q = np.linalg.solve(p[list(self.references)].T, p[self._others(len(p))].T)  # 3×(n−3)
+        s = q.T.ravel()
+        if self.with_angle:
+            d = p[self.references[1]] - p[self.references[0]]
+            s = np.append(s, self.angle_weight * np.arctan2(d[1], d[0]))
+        return s
+
+    def sensitivity(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n = len(p)
+        refs, others = list(self.references), self._others(n)
+        Qinv = np.linalg.inv(p[refs].T)
+        q = Qinv @ p[others].T  # 3×(n−3): column k is q of point others[k]
+        # dq_i = Q⁻¹[:, :2] · Σ_j C_ij dp_j with C_ij = δ_ij − q_ji (j a reference)
+        C = np.zeros((len(others), n))
+        C[np.arange(len(others)), others] = 1.0
+        C[:, refs] = -q.T
+        D = np.einsum("ac,ij->iajc", Qinv[:, :2], C).reshape(3 * len(others), n, 2)
+        s = q.T.ravel()
+        if self.with_angle:
+            d = (p[refs[1]] - p[refs[0]])[:2]
+            g = self.angle_weight * np.array([-d[1], d[0]]) / (d @ d)
+            row = np.zeros((1, n, 2))
+            row[0, refs[1]], row[0, refs[0]] = g, -g
+            D = np.concatenate((D, row))
+            s = np.append(s, self.angle_weight * np.arctan2(d[1], d[0]))
+        return s, D
+
+    def error(self, s: np.ndarray, s_star: np.ndarray) -> np.ndarray:
+        e = s - s_star
+        if self.with_angle:
+            w = self.angle_weight
+            e[-1] = w * (np.pi - np.mod(np.pi - e[-1] / w, 2 * np.pi))  # wrap to (−π, π] in angle units
+        return e
