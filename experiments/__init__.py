@@ -1,0 +1,1 @@
+"""Shipped experiment definitions (TOML), installed as package data ``zoomvs.experiments``."""

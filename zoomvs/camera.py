@@ -82,35 +82,30 @@ class ZoomCamera:
         return float(min(u.min(), v.min(), (self.width - u).min(), (self.height - v).min()))
 
 
-def interaction_matrix(m: np.ndarray, eps: np.ndarray) -> np.ndarray:
-    """L(m, ε) of each normalized point, stacked n×2×6 (the zero third row is dropped).
+def normalized(p: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(x, y) of m = K⁻¹ p for pixel points p (n×3), K upper triangular."""
+    y = (p[:, 1] - K[1, 2]) / K[1, 1]
+    return (p[:, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0], y
+
+
+def interaction_matrix(x: np.ndarray, y: np.ndarray, eps: np.ndarray) -> np.ndarray:
+    """L(m, ε) of each normalized point m = (x, y, 1), stacked n×2×6 (the zero third row is dropped).
 
     L = [[−ε, 0, ε x, x y, −(1+x²), y], [0, −ε, ε y, 1+y², −x y, −x]].
     """
-    x, y = m[:, 0], m[:, 1]
-    L = np.empty((len(m), 2, 6))
-    L[:, 0, 0] = -eps
-    L[:, 0, 1] = 0.0
-    L[:, 0, 2] = eps * x
-    L[:, 0, 3] = x * y
-    L[:, 0, 4] = -(1.0 + x * x)
-    L[:, 0, 5] = y
-    L[:, 1, 0] = 0.0
-    L[:, 1, 1] = -eps
-    L[:, 1, 2] = eps * y
-    L[:, 1, 3] = 1.0 + y * y
-    L[:, 1, 4] = -x * y
-    L[:, 1, 5] = -x
-    return L
+    xy, zero = x * y, 0.0 * x
+    return np.array((
+        (-eps, zero, eps * x, xy, -1.0 - x * x, y),
+        (zero, -eps, eps * y, 1.0 + y * y, -xy, -x),
+    )).transpose(2, 0, 1)
 
 
-def pixel_jacobians(p: np.ndarray, K: np.ndarray, eps: np.ndarray) -> np.ndarray:
-    """J_i = K · L(m_i, ε_i) for pixel points p (n×3), stacked n×2×6: ṗ_i = J_i v_c."""
-    m = np.linalg.solve(K, p.T).T
-    return np.einsum("ab,nbj->naj", K[:2, :2], interaction_matrix(m, eps))
+def pixel_jacobians(x: np.ndarray, y: np.ndarray, K: np.ndarray, eps: np.ndarray) -> np.ndarray:
+    """J_i = K · L(m_i, ε_i) at normalized points (x, y), stacked n×2×6: ṗ_i = J_i v_c."""
+    L = interaction_matrix(x, y, eps)
+    return np.array((K[0, 0] * L[:, 0] + K[0, 1] * L[:, 1], K[1, 1] * L[:, 1])).transpose(1, 0, 2)
 
 
-def zoom_jacobian(p: np.ndarray, K: np.ndarray, dK_df: np.ndarray) -> np.ndarray:
-    """∂p_i/∂f = (∂K/∂f) m_i, stacked n×2."""
-    m = np.linalg.solve(K, p.T).T
-    return m @ dK_df[:2].T
+def zoom_jacobian(x: np.ndarray, y: np.ndarray, dK_df: np.ndarray) -> np.ndarray:
+    """∂p_i/∂f = (∂K/∂f) m_i at normalized points (x, y), stacked n×2."""
+    return np.array((dK_df[0, 0] * x + dK_df[0, 1] * y, dK_df[1, 1] * y)).T

@@ -16,7 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import pixel_jacobians, zoom_jacobian
 
 
 class FeatureSpace(ABC):
@@ -45,27 +44,42 @@ class FeatureSpace(ABC):
 
 @dataclass(frozen=True)
 class Linearization:
-    """s and its first-order model at one image: ṡ = W(v) ε + J_R ω + s_f ḟ."""
+    """s and its first-order model at one image: ṡ = W(v) ε + J_R ω + s_f ḟ.
+
+    With c = (u0, v0), A = K[:2, :2] and d_i = p_i − c: K L_t(m_i) = [−A | d_i] and ∂p_i/∂f = d_i / f.
+    """
 
     s: np.ndarray  #: features (m,)
-    ds_dp: np.ndarray  #: ∂s/∂p (m, n, 2)
-    translation_basis: np.ndarray  #: (m, n, 3): W(v) = translation_basis @ v
+    ds_dp: np.ndarray  #: D = ∂s/∂p (m, n, 2)
+    A: np.ndarray  #: K[:2, :2]
+    h: np.ndarray  #: (m, n): column i is D_i d_i
     J_R: np.ndarray  #: rotational part (m, 3)
     s_f: np.ndarray  #: ∂s/∂f (m,)
 
     def jacobian(self, eps: np.ndarray) -> np.ndarray:
-        """Ĵ(ε) (m×6), twist order (v, ω)."""
-        return np.hstack((np.einsum("mnk,n->mk", self.translation_basis, eps), self.J_R))
+        """Ĵ(ε) (m×6), twist order (v, ω): translational columns [−(Σ_i ε_i D_i) A | h ε]."""
+        J = np.empty((len(self.s), 6))
+        J[:, :2] = -(self.ds_dp.transpose(0, 2, 1) @ eps) @ self.A
+        J[:, 2] = self.h @ eps
+        J[:, 3:] = self.J_R
+        return J
 
     def regressor(self, v: np.ndarray) -> np.ndarray:
-        """W(v) (m×n): the translational feature velocity is W(v) ε."""
-        return self.translation_basis @ v
+        """W(v) (m×n), column i = D_i K L_t(m_i) v: the translational feature velocity is W(v) ε."""
+        return self.h * v[2] - self.ds_dp @ (self.A @ v[:2])
 
 
-def linearize(space: FeatureSpace, p: np.ndarray, K: np.ndarray, dK_df: np.ndarray) -> Linearization:
-    """Evaluate s and its model at pixel points p seen with intrinsics K (zoom encoder)."""
+def linearize(space: FeatureSpace, p: np.ndarray, K: np.ndarray, f: float) -> Linearization:
+    """Evaluate s and its model at pixel points p seen with intrinsics K = K(f) (zoom encoder)."""
     s, D = space.sensitivity(p)
-    J_unit = pixel_jacobians(p, K, np.ones(len(p)))  # n×2×6 at unit inverse depth
-    DJ = np.einsum("mnc,ncj->mnj", D, J_unit)
-    s_f = np.einsum("mnc,nc->m", D, zoom_jacobian(p, K, dK_df))
-    return Linearization(s=s, ds_dp=D, translation_basis=DJ[:, :, :3], J_R=DJ[:, :, 3:].sum(axis=1), s_f=s_f)
+    m, n = D.shape[:2]
+    A = K[:2, :2]
+    d = p[:, :2] - K[:2, 2]
+    h = D[:, :, 0] * d[:, 0] + D[:, :, 1] * d[:, 1]
+    y = d[:, 1] / A[1, 1]
+    x = (d[:, 0] - A[0, 1] * y) / A[0, 0]
+    xy = x * y
+    # K L_R(m_i): rows u = A00 L_R,u + A01 L_R,v and v = A11 L_R,v, stacked (n, 2, 3)
+    Lu, Lv = np.array((xy, -1.0 - x * x, y)), np.array((1.0 + y * y, -xy, -x))
+    KL_R = np.array((A[0, 0] * Lu + A[0, 1] * Lv, A[1, 1] * Lv)).transpose(2, 0, 1).reshape(2 * n, 3)
+    return Linearization(s=s, ds_dp=D, A=A, h=h, J_R=D.reshape(m, 2 * n) @ KL_R, s_f=h.sum(axis=1) / f)

@@ -16,39 +16,49 @@ import numpy as np
 from ..errors import GeometryError
 from .base import FeatureSpace
 
-_EXCHANGE = np.eye(3)[::-1]
 _UPPER_HALF_DIAG = np.triu(np.ones((3, 3))) - 0.5 * np.eye(3)
+
+
+def reversed_cholesky(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(T, T⁻¹) with S = T Tᵀ, T upper triangular with positive diagonal and S[2, 2] = 1, so that
+    T = [[a, b, c], [0, d, e], [0, 0, 1]] (closed form: this runs every control step)."""
+    (s00, s01, s02), (_, s11, s12), _ = S.tolist()
+    c, e = s02, s12
+    dd = s11 - e * e
+    if dd <= 0:
+        raise GeometryError("moment space: the image points are collinear (their moment matrix is singular)")
+    d = dd ** 0.5
+    b = (s01 - c * e) / d
+    aa = s00 - b * b - c * c
+    if aa <= 1e-12 * s00:
+        raise GeometryError("moment space: the image points are collinear (their moment matrix is singular)")
+    a = aa ** 0.5
+    T = np.array(((a, b, c), (0.0, d, e), (0.0, 0.0, 1.0)))
+    T_inv = np.array(((1.0 / a, -b / (a * d), (b * e - c * d) / (a * d)), (0.0, 1.0 / d, -e / d), (0.0, 0.0, 1.0)))
+    return T, T_inv
 
 
 class MomentSpace(FeatureSpace):
     name = "moment"
 
-    def _factor(self, p: np.ndarray) -> np.ndarray:
-        S = p.T @ p / len(p)
-        try:
-            L = np.linalg.cholesky(_EXCHANGE @ S @ _EXCHANGE)
-        except np.linalg.LinAlgError:
-            raise GeometryError("moment space: the image points are collinear (their moment matrix is singular)") from None
-        return _EXCHANGE @ L @ _EXCHANGE  # upper triangular, S = T Tᵀ
-
     def validate(self, p: np.ndarray, image: str) -> None:
         if len(p) < 3:
             raise GeometryError(f"moment space: needs at least 3 points in the {image} image (got {len(p)})")
-        self._factor(p)
+        reversed_cholesky(p.T @ p / len(p))
 
     def features(self, p: np.ndarray) -> np.ndarray:
-        T = self._factor(p)
-        return np.linalg.solve(T, p.T)[:2].T.ravel()
+        _, T_inv = reversed_cholesky(p.T @ p / len(p))
+        return (p @ T_inv[:2].T).ravel()
 
     def sensitivity(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = len(p)
-        Tinv = np.linalg.inv(self._factor(p))
-        q = p @ Tinv.T  # n×3
-        t = Tinv[:, :2]  # t_c = T⁻¹ e_c, c ∈ {u, v}
-        # Y for the direction dp_j = e_c: (t_c q_jᵀ + q_j t_cᵀ) / n, shape (n, 2, 3, 3)
-        Y = np.einsum("ac,jb->jcab", t, q)
-        Y = (Y + Y.transpose(0, 1, 3, 2)) / n
-        X = Y * _UPPER_HALF_DIAG
-        D = -np.einsum("jcab,ib->iajc", X[:, :, :2, :], q)  # (n, 2, n, 2): rows (i, a), columns (j, c)
+        _, T_inv = reversed_cholesky(p.T @ p / n)
+        q = p @ T_inv.T  # n×3
+        t = T_inv[:, :2]  # t_c = T⁻¹ e_c, c ∈ {u, v}
+        # direction dp_j = e_c: Y = (t_c q_jᵀ + q_j t_cᵀ) / n, stored (j, c, a, b)
+        Y = t.T[None, :, :, None] * q[:, None, None, :]
+        X = (Y + Y.transpose(0, 1, 3, 2)) * (_UPPER_HALF_DIAG / n)
+        # dq_i[a] = −Σ_b X[a, b] q_i[b] + δ_ij t_c[a], for a ∈ {u, v}
+        D = -(X[:, :, :2, :].reshape(4 * n, 3) @ q.T).reshape(n, 2, 2, n).transpose(3, 2, 0, 1)
         D[np.arange(n), :, np.arange(n), :] += t[:2]
         return q[:, :2].ravel(), D.reshape(2 * n, n, 2)

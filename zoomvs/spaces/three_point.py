@@ -13,9 +13,12 @@ to zoom (not to aspect-ratio or skew changes); its error is wrapped to (−π, �
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import lapack
 
 from ..errors import GeometryError
 from .base import FeatureSpace
+
+_EYE3 = np.eye(3)
 
 
 def normalized_condition(points: np.ndarray) -> float:
@@ -26,6 +29,14 @@ def normalized_condition(points: np.ndarray) -> float:
     Q = np.vstack((xy.T * scale, np.ones(3)))
     sv = np.linalg.svd(Q, compute_uv=False)
     return float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+
+
+def _inverse(Q: np.ndarray) -> np.ndarray:
+    """Q⁻¹ through LAPACK directly (numpy's wrapper costs more than the 3×3 solve)."""
+    _, _, Q_inv, info = lapack.dgesv(Q, _EYE3)
+    if info != 0:
+        raise GeometryError("three-point space: the reference points are collinear (Q is singular)")
+    return Q_inv
 
 
 class ThreePointSpace(FeatureSpace):
@@ -41,6 +52,7 @@ class ThreePointSpace(FeatureSpace):
         self.max_condition = max_condition
         self.angle_weight = angle_weight
         self.name = "three-point-angle" if with_angle else "three-point"
+        self._others_cache: tuple[int, np.ndarray] | None = None
 
     def validate(self, p: np.ndarray, image: str) -> None:
         if max(self.references) >= len(p):
@@ -53,10 +65,12 @@ class ThreePointSpace(FeatureSpace):
                 f"(condition number {cond:.3g} > {self.max_condition:g}); choose other reference points")
 
     def _others(self, n: int) -> np.ndarray:
-        return np.setdiff1d(np.arange(n), self.references)
+        if self._others_cache is None or self._others_cache[0] != n:
+            self._others_cache = (n, np.setdiff1d(np.arange(n), self.references))
+        return self._others_cache[1]
 
     def features(self, p: np.ndarray) -> np.ndarray:
-        q = np.linalg.solve(p[list(self.references)].T, p[self._others(len(p))].T)  # 3×(n−3)
+        q = _inverse(p[list(self.references)].T) @ p[self._others(len(p))].T  # 3×(n−3)
         s = q.T.ravel()
         if self.with_angle:
             d = p[self.references[1]] - p[self.references[0]]
@@ -66,13 +80,13 @@ class ThreePointSpace(FeatureSpace):
     def sensitivity(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = len(p)
         refs, others = list(self.references), self._others(n)
-        Qinv = np.linalg.inv(p[refs].T)
+        Qinv = _inverse(p[refs].T)
         q = Qinv @ p[others].T  # 3×(n−3): column k is q of point others[k]
         # dq_i = Q⁻¹[:, :2] · Σ_j C_ij dp_j with C_ij = δ_ij − q_ji (j a reference)
         C = np.zeros((len(others), n))
         C[np.arange(len(others)), others] = 1.0
         C[:, refs] = -q.T
-        D = np.einsum("ac,ij->iajc", Qinv[:, :2], C).reshape(3 * len(others), n, 2)
+        D = (C[:, None, :, None] * Qinv[None, :, None, :2]).reshape(3 * len(others), n, 2)
         s = q.T.ravel()
         if self.with_angle:
             d = (p[refs[1]] - p[refs[0]])[:2]

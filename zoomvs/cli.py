@@ -1,0 +1,103 @@
+"""The ``zoomvs`` command: run experiments, list them, benchmark the control step.
+
+Every error that bad input can cause is printed as one line ``zoomvs: error: …`` with exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .errors import ZoomvsError
+
+GROUPS = {"paper": "the paper's simulations 1–3 in every feature space, and the f0 = 20 mm stress start"}
+
+
+def _run_one(name: str, out_dir: Path, figures: bool, quiet: bool) -> tuple[dict, dict | None]:
+    from .config import load_experiment
+    from .metrics import summarize
+    from .report import summary_lines, write_run_report
+    from .runlog import save_run
+    from .simulation import simulate
+
+    experiment = load_experiment(name)
+    run = simulate(experiment.scenario)
+    summary = summarize(run)
+    save_run(out_dir / "log.npz", run, summary)
+    if figures:
+        write_run_report(run, summary, experiment.paper, out_dir)
+    if not quiet:
+        print("\n".join(summary_lines(summary, experiment.paper)))
+        print(f"wrote         {out_dir / 'log.npz'}" + (f", {out_dir / 'report.md'}, {out_dir / 'figures'}/" if figures else ""))
+        print()
+    return summary, experiment.paper
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .config import available_experiments, load_experiment
+    from .files import write_text
+    from .report import comparison_table
+
+    out = Path(args.out)
+    if args.experiment in GROUPS:
+        names = [n for n in available_experiments() if load_experiment(n).group == args.experiment]
+        rows = [_run_one(n, out / args.experiment / n, not args.no_figures, args.quiet) for n in names]
+        table = comparison_table(rows)
+        path = out / args.experiment / "comparison.md"
+        write_text(path, f"# zoomvs: {GROUPS[args.experiment]}\n\n{table}\n")
+        print(table)
+        print(f"\nwrote {path}")
+        return 0
+    name = Path(args.experiment).stem
+    summary, _ = _run_one(args.experiment, out / name, not args.no_figures, args.quiet)
+    return 0
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    from .config import available_experiments, load_experiment
+
+    for group, text in GROUPS.items():
+        print(f"{group:28s} (group) {text}")
+    for name in available_experiments():
+        print(f"{name:28s} {load_experiment(name).scenario.description}")
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import bench_paper
+
+    bench_paper(steps=args.steps, repeats=args.repeats)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="zoomvs", description="Depth-adaptive zooming visual servoing.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="run an experiment (a shipped name, a TOML path, or the group 'paper')")
+    run.add_argument("experiment")
+    run.add_argument("--out", default="runs", help="output folder (default: runs/)")
+    run.add_argument("--no-figures", action="store_true", help="write the log only, no report or figures")
+    run.add_argument("--quiet", action="store_true", help="do not print the run summaries")
+    run.set_defaults(func=cmd_run)
+    lst = sub.add_parser("list", help="list the shipped experiments")
+    lst.set_defaults(func=cmd_list)
+    bench = sub.add_parser("bench", help="benchmark the control step")
+    bench.add_argument("target", choices=["paper"])
+    bench.add_argument("--steps", type=int, default=5000, help="control steps timed (default 5000)")
+    bench.add_argument("--repeats", type=int, default=7, help="whole simulations timed (default 7)")
+    bench.set_defaults(func=cmd_bench)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ZoomvsError as exc:
+        print(f"zoomvs: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,106 @@
+"""Inverse-depth estimators ε̂ (SPEC §6).
+
+Each step the loop hands the estimator a :class:`DepthObservation`; the estimator returns ε̂_k, which
+the controller uses in Ĵ(ε̂). ``fixed`` keeps its initial estimates, ``true`` reads the simulation's
+truth (ablations only) and ``adaptive`` runs the composite Lyapunov law
+
+    ε̂̇ = γ1 Wᵀ s̃ − γ2 Wᵀ (W ε̂ + J_R ω − ṡ_meas),
+
+with the γ2 (prediction-error) term integrated implicitly:
+(I + dt γ2 W̄ᵀ W̄) ε̂_k = ε̂_{k−1} + dt [γ1 W̄ᵀ s̃ + γ2 W̄ᵀ (ṡ_meas − J_R ω)], then ε̂ is projected onto the
+configured depth range.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ConfigError
+
+
+@dataclass(frozen=True)
+class DepthObservation:
+    """What the loop knows at step k about the motion over [k−1, k]."""
+
+    s_tilde: np.ndarray  #: s_k − s* (m,)
+    eps_true: np.ndarray  #: true inverse depths at step k (n,), read only by :class:`TrueDepth`
+    s_rate: np.ndarray | None = None  #: measured (s_k − s_{k−1}) / dt, None at k = 0
+    regressor: np.ndarray | None = None  #: W̄ = W(v_{k−1}) at step k−1 (m×n)
+    known_rate: np.ndarray | None = None  #: depth-free part J_R ω + s_f ḟ over [k−1, k] (m,)
+    dt: float = 0.0
+
+
+class DepthEstimator(ABC):
+    """Holds ε̂ and updates it once per control step."""
+
+    name: str = ""
+
+    def __init__(self, initial: np.ndarray) -> None:
+        self.eps = np.array(initial, dtype=float)
+
+    @abstractmethod
+    def update(self, obs: DepthObservation) -> np.ndarray:
+        """Return ε̂_k."""
+
+
+class FixedDepth(DepthEstimator):
+    """ε̂ stays at its initial estimates (the paper's simulation 1)."""
+
+    name = "fixed"
+
+    def update(self, obs: DepthObservation) -> np.ndarray:
+        return self.eps
+
+
+class TrueDepth(DepthEstimator):
+    """ε̂ = ε, read from the simulation (an ablation reference, not a realizable estimator)."""
+
+    name = "true"
+
+    def update(self, obs: DepthObservation) -> np.ndarray:
+        self.eps = obs.eps_true.copy()
+        return self.eps
+
+
+class AdaptiveDepth(DepthEstimator):
+    """Composite adaptive law with gains γ1 (tracking), γ2 (prediction error) and a depth range
+    [z_min, z_max] (m) onto which the estimates are projected."""
+
+    name = "adaptive"
+
+    def __init__(self, initial: np.ndarray, gamma1: float = 1.0, gamma2: float = 1e3,
+                 depth_range: tuple[float, float] = (0.1, 10.0)) -> None:
+        if gamma1 < 0 or gamma2 < 0:
+            raise ConfigError(f"adaptive depth: gains must be non-negative (got gamma1={gamma1}, gamma2={gamma2})")
+        z_min, z_max = depth_range
+        if not 0 < z_min < z_max:
+            raise ConfigError(f"adaptive depth: depth_range must satisfy 0 < min < max (got {depth_range})")
+        super().__init__(initial)
+        self.gamma1, self.gamma2 = gamma1, gamma2
+        self.eps_bounds = (1.0 / z_max, 1.0 / z_min)
+        self.eps = np.clip(self.eps, *self.eps_bounds)
+
+    def update(self, obs: DepthObservation) -> np.ndarray:
+        if obs.regressor is None:
+            return self.eps
+        W, dt = obs.regressor, obs.dt
+        rhs = self.eps + dt * (W.T @ (self.gamma1 * obs.s_tilde + self.gamma2 * (obs.s_rate - obs.known_rate)))
+        A = np.eye(len(self.eps)) + (dt * self.gamma2) * (W.T @ W)
+        self.eps = np.clip(np.linalg.solve(A, rhs), *self.eps_bounds)
+        return self.eps
+
+
+ESTIMATOR_NAMES = ("fixed", "true", "adaptive")
+
+
+def make_estimator(name: str, initial: np.ndarray, **options) -> DepthEstimator:
+    """Build an estimator by name: one of :data:`ESTIMATOR_NAMES`."""
+    classes = {"fixed": FixedDepth, "true": TrueDepth, "adaptive": AdaptiveDepth}
+    if name not in classes:
+        raise ConfigError(f"unknown depth estimator {name!r}; allowed: {', '.join(ESTIMATOR_NAMES)}")
+    if name != "adaptive" and options:
+        raise ConfigError(f"depth estimator {name!r} takes no options (got {sorted(options)})")
+    return classes[name](initial, **options)

@@ -1,0 +1,52 @@
+"""Run summary (SPEC §7): convergence, final pose error, zoom, visibility and depth figures."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .geometry import pose_error
+from .simulation import Run
+
+
+def _pose_figures(run: Run, k: int) -> dict[str, float]:
+    e = pose_error(run.log.X_WC[k], run.scenario.X_goal)
+    x, y, z = np.abs(e["translation"]) * 1e3
+    return {"t": float(run.log.t[k]), "err_x_mm": float(x), "err_y_mm": float(y), "err_z_mm": float(z),
+            "yaw_rad": abs(e["yaw"]), "tilt_rad": e["tilt"], "rotation_rad": e["angle"],
+            "f_mm": float(run.log.f[k] * 1e3), "error_norm": float(np.linalg.norm(run.log.s_tilde[k]))}
+
+
+def summarize(run: Run) -> dict:
+    """Figures of one run. ``final`` is the last step, ``at_report_time`` the state at the paper's run
+    time (None if the run ended earlier). Time outside counts steps with any point outside the image
+    (or inside the δ_min margin) × dt."""
+    sc, log = run.scenario, run.log
+    k_last = len(log.t) - 1
+    cam = sc.camera
+    p = log.p
+    outside = (p[..., 0] < 0) | (p[..., 0] > cam.width) | (p[..., 1] < 0) | (p[..., 1] > cam.height)
+    delta_min = getattr(sc.zoom, "delta_min", None)
+    k_report = int(round(sc.report_time / sc.dt))
+    depth_err = np.abs(1.0 / log.eps_hat[-1] - 1.0 / log.eps_true[-1]) * 1e3
+    return {
+        "name": sc.name,
+        "space": sc.space.name,
+        "estimator": run.scenario.make_estimator().name,
+        "zoom": sc.zoom.name,
+        "dt": sc.dt,
+        "outcome": run.outcome,
+        "success": run.success,
+        "message": run.message,
+        "steps": k_last + 1,
+        "time_s": float(log.t[-1]),
+        "wall_time_s": run.wall_time,
+        "final": _pose_figures(run, k_last),
+        "at_report_time": _pose_figures(run, k_report) if k_report <= k_last else None,
+        "report_time_s": sc.report_time,
+        "min_delta_px": float(log.delta.min()),
+        "time_outside_image_s": float(outside.any(axis=1).sum() * sc.dt),
+        "points_outside_at_start": int(outside[0].sum()),
+        "time_inside_margin_s": float((log.delta < delta_min).sum() * sc.dt) if delta_min is not None else None,
+        "final_depth_error_max_mm": float(depth_err.max()),
+        "initial_depth_error_max_mm": float(np.abs(1.0 / log.eps_hat[0] - 1.0 / log.eps_true[0]).max() * 1e3),
+    }

@@ -1,0 +1,36 @@
+"""Plants: what the controller moves. A plant exposes the camera pose X_WC, the camera Jacobian J_cam
+(v_c = J_cam q̇, 6×nv, camera frame) and integrates a command (q̇, f_next) over one period."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import ConfigError
+from .geometry import integrate_body_twist
+
+#: commanded camera-twist components (v_x, v_y, v_z, ω_x, ω_y, ω_z) of each free-camera mode
+FREE_CAMERA_DOFS = {4: (0, 1, 2, 5), 6: (0, 1, 2, 3, 4, 5)}
+
+
+class FreeCameraPlant:
+    """A free-flying camera. ``dofs = 4`` commands (v_x, v_y, v_z, ω_z) as in the paper's experiments,
+    ``dofs = 6`` the full twist. The pose is integrated with the exact SE(3) exponential."""
+
+    def __init__(self, X_WC: np.ndarray, f: float, dofs: int = 4) -> None:
+        if dofs not in FREE_CAMERA_DOFS:
+            raise ConfigError(f"free camera: dofs must be 4 or 6 (got {dofs})")
+        self.X_WC = np.array(X_WC, dtype=float)
+        self.f = float(f)
+        self.dofs = dofs
+        self.J_cam = np.eye(6)[:, list(FREE_CAMERA_DOFS[dofs])]
+
+    @property
+    def nv(self) -> int:
+        return self.J_cam.shape[1]
+
+    def camera_jacobian(self) -> np.ndarray:
+        return self.J_cam
+
+    def step(self, qdot: np.ndarray, f_next: float, dt: float) -> None:
+        self.X_WC = integrate_body_twist(self.X_WC, self.J_cam @ qdot, dt)
+        self.f = f_next

@@ -1,0 +1,204 @@
+"""Reports of runs: PNG figures of the kinds the paper shows and a Markdown page per run, plus the
+comparison table of several runs beside the paper's Tables 1 and 2."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Rectangle  # noqa: E402
+
+from .files import atomic_write, write_text  # noqa: E402
+from .geometry import pose_error  # noqa: E402
+from .simulation import OUTCOMES, Run  # noqa: E402
+
+
+def _save(fig: plt.Figure, path: Path) -> Path:
+    with atomic_write(path) as handle:
+        fig.savefig(handle, format="png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def plot_image(run: Run, path: Path) -> Path:
+    """Image-point trajectories with the border and the δ_min / δ_max margins."""
+    cam, log = run.scenario.camera, run.log
+    W, H = cam.width, cam.height
+    fig, ax = plt.subplots(figsize=(6, 6))
+    ax.add_patch(Rectangle((0, 0), W, H, fill=False, lw=1.5, color="k", label="image border"))
+    zoom = run.scenario.zoom
+    for d, style, label in ((getattr(zoom, "delta_min", None), "--", "δ_min"), (getattr(zoom, "delta_max", None), ":", "δ_max")):
+        if d is not None:
+            ax.add_patch(Rectangle((d, d), W - 2 * d, H - 2 * d, fill=False, ls=style, color="gray", label=f"{label} = {d:g} px"))
+    ax.plot(log.p[:, :, 0], log.p[:, :, 1], color="tab:blue", lw=0.8)
+    ax.plot(log.p[0, :, 0], log.p[0, :, 1], "^", color="tab:green", label="start")
+    ax.plot(run.p_star[:, 0], run.p_star[:, 1], "*", color="tab:red", ms=10, label=f"desired (f* = {run.scenario.f_goal * 1e3:g} mm)")
+    ax.plot(log.p[-1, :, 0], log.p[-1, :, 1], "o", mfc="none", color="tab:red", ms=9, label=f"final (f = {log.f[-1] * 1e3:.1f} mm)")
+    lo = min(0.0, log.p[..., 0].min(), log.p[..., 1].min()) - 20
+    hi = max(W, H, log.p[..., 0].max(), log.p[..., 1].max()) + 20
+    ax.set_xlim(lo, hi)
+    ax.set_ylim(hi, lo)  # v grows downwards
+    ax.set_aspect("equal")
+    ax.set_xlabel("u (px)")
+    ax.set_ylabel("v (px)")
+    ax.set_title(f"{run.scenario.name}: image-point trajectories")
+    ax.legend(loc="lower left", fontsize=7)
+    return _save(fig, path)
+
+
+def plot_pose_error(run: Run, path: Path) -> Path:
+    errors = [pose_error(X, run.scenario.X_goal) for X in run.log.X_WC]
+    t = run.log.t
+    fig, (a, b) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
+    tr = np.array([e["translation"] for e in errors]) * 1e3
+    for i, axis in enumerate("xyz"):
+        a.plot(t, tr[:, i], label=axis)
+    a.set_ylabel("translation error (mm)")
+    a.legend()
+    a.grid(alpha=0.3)
+    b.plot(t, [e["yaw"] for e in errors], label="about z (yaw)")
+    b.plot(t, [e["tilt"] for e in errors], label="tilt of the optical axis")
+    b.set_ylabel("rotation error (rad)")
+    b.set_xlabel("t (s)")
+    b.legend()
+    b.grid(alpha=0.3)
+    a.set_title(f"{run.scenario.name}: camera pose error (goal frame)")
+    return _save(fig, path)
+
+
+def plot_feature_error(run: Run, path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.semilogy(run.log.t, run.log.error_norm)
+    ax.axhline(run.scenario.tolerances.features, color="gray", ls="--", label="tolerance")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("‖s − s*‖")
+    ax.set_title(f"{run.scenario.name}: error in the {run.scenario.space.name} space")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend()
+    return _save(fig, path)
+
+
+def plot_zoom(run: Run, path: Path) -> Path:
+    log, zoom = run.log, run.scenario.zoom
+    fig, (a, b) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    a.plot(log.t, log.f * 1e3)
+    a.axhline(run.scenario.f_goal * 1e3, color="tab:red", ls=":", label="f* (desired image)")
+    a.set_ylabel("focal length (mm)")
+    a.legend()
+    a.grid(alpha=0.3)
+    b.plot(log.t, log.delta, label="δ")
+    for d, style, label in ((getattr(zoom, "delta_min", None), "--", "δ_min"), (getattr(zoom, "delta_max", None), ":", "δ_max")):
+        if d is not None:
+            b.axhline(d, color="gray", ls=style, label=label)
+    b.axhline(0, color="k", lw=0.8)
+    b.set_ylabel("δ (px)")
+    b.set_xlabel("t (s)")
+    b.legend()
+    b.grid(alpha=0.3)
+    a.set_title(f"{run.scenario.name}: zoom and visibility margin")
+    return _save(fig, path)
+
+
+def plot_depth(run: Run, path: Path) -> Path:
+    log = run.log
+    fig, ax = plt.subplots(figsize=(7, 4))
+    colors = plt.cm.tab20(np.linspace(0, 1, log.eps_hat.shape[1]))
+    for i, c in enumerate(colors):
+        ax.plot(log.t, 1.0 / log.eps_true[:, i], color=c, lw=0.8)
+        ax.plot(log.t, 1.0 / log.eps_hat[:, i], color=c, ls="--", lw=1.0)
+    ax.plot([], [], "k-", lw=0.8, label="true Z")
+    ax.plot([], [], "k--", label="estimated Ẑ")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("depth (m)")
+    ax.set_title(f"{run.scenario.name}: estimated vs true depth ({run.scenario.make_estimator().name})")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+FIGURES = {"image": plot_image, "pose_error": plot_pose_error, "feature_error": plot_feature_error,
+           "zoom": plot_zoom, "depth": plot_depth}
+
+
+def _fmt(x: Any, digits: int = 3) -> str:
+    if x is None:
+        return "–"
+    if isinstance(x, float):
+        return f"{x:.{digits}g}"
+    return str(x)
+
+
+def summary_lines(summary: dict[str, Any], paper: dict[str, Any] | None) -> list[str]:
+    """The run summary as text lines (printed by the CLI, embedded in the report)."""
+    fin, rep = summary["final"], summary["at_report_time"]
+    lines = [
+        f"experiment      {summary['name']}  ({summary['space']} space, {summary['estimator']} depth, zoom {summary['zoom']}, dt {summary['dt']:g} s)",
+        f"outcome         {summary['outcome']}{' (success)' if summary['success'] else ' (FAILURE)'}: {summary['message']}",
+        f"steps / time    {summary['steps']} steps, {summary['time_s']:.2f} s simulated, {summary['wall_time_s']:.3f} s wall",
+        f"final error     |x| {fin['err_x_mm']:.4g} mm  |y| {fin['err_y_mm']:.4g} mm  |z| {fin['err_z_mm']:.4g} mm  "
+        f"yaw {fin['yaw_rad']:.3g} rad  tilt {fin['tilt_rad']:.3g} rad",
+        f"final zoom      f = {fin['f_mm']:.2f} mm",
+        f"visibility      min δ = {summary['min_delta_px']:.1f} px; points outside the image for {summary['time_outside_image_s']:.2f} s "
+        f"({summary['points_outside_at_start']} outside at the start); δ < δ_min for {_fmt(summary['time_inside_margin_s'])} s",
+        f"depth estimate  max |Ẑ − Z| = {summary['final_depth_error_max_mm']:.3g} mm at the end ({summary['initial_depth_error_max_mm']:.3g} mm at the start)",
+    ]
+    if rep is not None:
+        lines.append(f"at t = {summary['report_time_s']:g} s     |x| {rep['err_x_mm']:.4g} mm  |y| {rep['err_y_mm']:.4g} mm  "
+                     f"|z| {rep['err_z_mm']:.4g} mm  yaw {rep['yaw_rad']:.3g} rad  f = {rep['f_mm']:.2f} mm  ‖s̃‖ = {rep['error_norm']:.3g}")
+    else:
+        lines.append(f"at t = {summary['report_time_s']:g} s     (the run ended at {summary['time_s']:.2f} s, before)")
+    if paper is not None:
+        err = paper.get("error_mm")
+        parts = [f"paper {paper['label']}:"]
+        if err is not None:
+            parts.append(f"|x| {err[0]:g} mm  |y| {err[1]:g} mm  |z| {err[2]:g} mm")
+        if paper.get("final_f_mm") is not None:
+            parts.append(f"final f {paper['final_f_mm']:g} mm")
+        if paper.get("matlab_time_s") is not None:
+            parts.append(f"MATLAB run time {paper['matlab_time_s']:g} s")
+        lines.append("paper (reported) " + "  ".join(parts[1:]) + f"  [{paper['label']}]")
+    return lines
+
+
+def write_run_report(run: Run, summary: dict[str, Any], paper: dict[str, Any] | None, out_dir: Path,
+                     log_name: str = "log.npz") -> Path:
+    """Figures in ``out_dir/figures`` and ``out_dir/report.md``."""
+    fig_dir = out_dir / "figures"
+    figures = {name: plot(run, fig_dir / f"{name}.png") for name, plot in FIGURES.items()}
+    sc = run.scenario
+    md = [f"# {sc.name}", "", sc.description, "", "## Summary", "", "```", *summary_lines(summary, paper), "```", "",
+          f"Outcome `{summary['outcome']}`: {OUTCOMES[summary['outcome']]}.", "",
+          "Success is judged on the true camera pose: ‖s − s*‖ below its tolerance **and** the pose error within "
+          f"{sc.tolerances.translation * 1e3:g} mm / {sc.tolerances.rotation:g} rad.", "",
+          "As in the paper's simulation, every point is projected even when it lies outside the image; the "
+          "report counts the time any point spent outside.", "",
+          f"Run log: `{log_name}` (numpy .npz, no pickle).", ""]
+    for name, path in figures.items():
+        md += [f"![{name}](figures/{path.name})", ""]
+    report = out_dir / "report.md"
+    write_text(report, "\n".join(md))
+    return report
+
+
+def comparison_table(rows: list[tuple[dict[str, Any], dict[str, Any] | None]]) -> str:
+    """Markdown table of several runs, with the paper's figures where the run reproduces one."""
+    head = ("| experiment | space | depth | outcome | t conv (s) | \\|x\\| mm | \\|y\\| mm | \\|z\\| mm | yaw (rad) | final f (mm) "
+            "| min δ (px) | outside (s) | at 22 s: \\|x\\|, \\|y\\|, \\|z\\| mm | wall (s) | paper \\|x\\|, \\|y\\|, \\|z\\| mm; f |")
+    lines = [head, "|" + "---|" * (head.count("|") - head.count("\\|") - 1)]
+    for s, paper in rows:
+        fin, rep = s["final"], s["at_report_time"]
+        at = f"{rep['err_x_mm']:.3g}, {rep['err_y_mm']:.3g}, {rep['err_z_mm']:.3g}" if rep else "(ended before)"
+        ref = "–"
+        if paper and paper.get("error_mm") is not None:
+            e = paper["error_mm"]
+            ref = f"{e[0]:g}, {e[1]:g}, {e[2]:g}; {_fmt(paper.get('final_f_mm'))}"
+        lines.append(f"| {s['name']} | {s['space']} | {s['estimator']} | {s['outcome']} | {s['time_s']:.2f} | "
+                     f"{fin['err_x_mm']:.2g} | {fin['err_y_mm']:.2g} | {fin['err_z_mm']:.2g} | {fin['yaw_rad']:.2g} | "
+                     f"{fin['f_mm']:.2f} | {s['min_delta_px']:.1f} | {s['time_outside_image_s']:.2f} | {at} | "
+                     f"{s['wall_time_s']:.2f} | {ref} |")
+    return "\n".join(lines)

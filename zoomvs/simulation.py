@@ -1,0 +1,178 @@
+"""The servo loop: it owns time and logging. One step (SPEC §4–6, DESIGN "data flow"):
+
+    plant (X_WC, f) ─project─▶ p ─space─▶ s, Ĵ(ε̂), W ─estimator─▶ ε̂ ─zoom─▶ ḟ ─law─▶ q̇ ─▶ plant
+
+Success is judged on the true camera pose (a simulation knows it), never on ‖s̃‖ alone.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .camera import ZoomCamera
+from .depth import DepthEstimator, DepthObservation
+from .errors import GeometryError
+from .geometry import points_in_frame, pose_error
+from .plant import FreeCameraPlant
+from .spaces import FeatureSpace, linearize
+from .zoom import FixedZoom, ZoomRule
+
+#: run outcomes; only "converged" is a success
+OUTCOMES = {
+    "converged": "‖s̃‖ reached its tolerance and the true camera pose error is within tolerance",
+    "pose-mismatch": "‖s̃‖ reached its tolerance but the camera pose did not (the features cannot see the remaining error)",
+    "stall": "‖s̃‖ stopped decreasing while still large (a false equilibrium of the servo)",
+    "timeout": "the time limit was reached before ‖s̃‖ reached its tolerance",
+    "behind-camera": "a target point went behind the camera",
+}
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    features: float = 1e-6  #: ‖s − s*‖ at which the run stops
+    translation: float = 1e-4  #: m, largest axis of the pose error for success
+    rotation: float = 1e-4  #: rad, total rotation error for success
+    stall_window: float = 5.0  #: s without a 1 % improvement of the best ‖s̃‖ → stall
+
+
+@dataclass
+class Scenario:
+    """Everything one run needs. ``make_estimator`` builds a fresh depth estimator per run."""
+
+    name: str
+    points_W: np.ndarray
+    camera: ZoomCamera
+    space: FeatureSpace
+    law: object  # has .command(s_tilde, J_s, J_cam, s_f, f_rate) and .name
+    make_estimator: object  # () -> DepthEstimator
+    zoom: ZoomRule | FixedZoom
+    X_start: np.ndarray
+    f_start: float
+    X_goal: np.ndarray
+    f_goal: float
+    dofs: int = 4
+    dt: float = 0.01
+    t_max: float = 60.0
+    tolerances: Tolerances = field(default_factory=Tolerances)
+    report_time: float = 22.0  #: s, the paper's stated run time: the state there is reported too
+    description: str = ""
+    settings: dict | None = None  #: the validated experiment configuration, if built from a file
+
+    def desired_image(self) -> np.ndarray:
+        return self.camera.project(points_in_frame(self.X_goal, self.points_W), self.f_goal)
+
+
+@dataclass
+class RunLog:
+    """Per-step record of one run (arrays of equal length k)."""
+
+    t: np.ndarray
+    X_WC: np.ndarray  #: (k, 4, 4)
+    f: np.ndarray
+    f_rate: np.ndarray
+    p: np.ndarray  #: (k, n, 2) pixels
+    s_tilde: np.ndarray  #: (k, m)
+    eps_hat: np.ndarray  #: (k, n)
+    eps_true: np.ndarray  #: (k, n)
+    twist: np.ndarray  #: (k, 6) commanded camera twist (v, ω)
+    delta: np.ndarray  #: (k,) δ in px
+    gradient: np.ndarray  #: (k,) ‖Ĵᵀ s̃‖
+
+    @classmethod
+    def allocate(cls, steps: int, n: int, m: int) -> "RunLog":
+        z = np.zeros
+        return cls(z(steps), z((steps, 4, 4)), z(steps), z(steps), z((steps, n, 2)), z((steps, m)),
+                   z((steps, n)), z((steps, n)), z((steps, 6)), z(steps), z(steps))
+
+    def trimmed(self, k: int) -> "RunLog":
+        return RunLog(**{name: value[:k] for name, value in vars(self).items()})
+
+    @property
+    def error_norm(self) -> np.ndarray:
+        return np.linalg.norm(self.s_tilde, axis=1)
+
+
+@dataclass
+class Run:
+    scenario: Scenario
+    log: RunLog
+    p_star: np.ndarray
+    outcome: str
+    message: str
+    wall_time: float
+
+    @property
+    def success(self) -> bool:
+        return self.outcome == "converged"
+
+
+def simulate(sc: Scenario) -> Run:
+    """Run one scenario to convergence, stall, failure or its time limit."""
+    cam, space, tol = sc.camera, sc.space, sc.tolerances
+    p_star = sc.desired_image()
+    space.validate(p_star, "desired")
+    s_star = space.features(p_star)
+    plant = FreeCameraPlant(sc.X_start, sc.f_start, sc.dofs)
+    estimator: DepthEstimator = sc.make_estimator()
+    J_cam = plant.camera_jacobian()
+    dt, n = sc.dt, len(sc.points_W)
+    steps = int(round(sc.t_max / dt)) + 1
+    log = RunLog.allocate(steps, n, len(s_star))
+    best = np.empty(steps)  # best ‖s̃‖ so far, for the stall test
+    window = max(1, int(round(tol.stall_window / dt)))
+    outcome, message, prev = "timeout", f"time limit {sc.t_max:g} s reached", None
+    start = time.perf_counter()
+    k = 0
+    for k in range(steps):
+        P_C = points_in_frame(plant.X_WC, sc.points_W)
+        try:
+            p = cam.project(P_C, plant.f)
+        except GeometryError as exc:
+            outcome, message = "behind-camera", f"t = {k * dt:.2f} s: {exc}"
+            break
+        lin = linearize(space, p, cam.intrinsics(plant.f), plant.f)
+        s_tilde = space.error(lin.s, s_star)
+        eps_true = 1.0 / P_C[:, 2]
+        if prev is None:
+            obs = DepthObservation(s_tilde, eps_true)
+        else:
+            s_prev, W_prev, known_prev = prev
+            obs = DepthObservation(s_tilde, eps_true, space.error(lin.s, s_prev) / dt, W_prev, known_prev, dt)
+        eps_hat = estimator.update(obs)
+        J = lin.jacobian(eps_hat)
+        delta = cam.border_distance(p)
+        f_next = sc.zoom.next_focal_length(plant.f, delta, dt, cam.f_range)
+        f_rate = (f_next - plant.f) / dt
+        qdot = sc.law.command(s_tilde, J, J_cam, lin.s_f, f_rate)
+        twist = J_cam @ qdot
+
+        err = float(np.sqrt(s_tilde @ s_tilde))
+        log.t[k], log.X_WC[k], log.f[k], log.f_rate[k] = k * dt, plant.X_WC, plant.f, f_rate
+        log.p[k], log.s_tilde[k], log.eps_hat[k], log.eps_true[k] = p[:, :2], s_tilde, eps_hat, eps_true
+        log.twist[k], log.delta[k], log.gradient[k] = twist, delta, np.linalg.norm(J.T @ s_tilde)
+        best[k] = err if k == 0 else min(err, best[k - 1])
+        if err < tol.features:
+            outcome, message = _judge_pose(plant.X_WC, sc.X_goal, tol, k * dt)
+            break
+        if k >= window and best[k] > 0.99 * best[k - window]:
+            outcome = "stall"
+            message = (f"t = {k * dt:.2f} s: ‖s̃‖ = {err:.3g} has not improved by 1 % in {tol.stall_window:g} s "
+                       f"(‖Ĵᵀs̃‖ = {log.gradient[k]:.3g})")
+            break
+        prev = (lin.s, lin.regressor(twist[:3]), lin.J_R @ twist[3:] + lin.s_f * f_rate)
+        plant.step(qdot, f_next, dt)
+    wall = time.perf_counter() - start
+    last = k + 1 if outcome != "behind-camera" else k
+    return Run(sc, log.trimmed(last), p_star[:, :2], outcome, message, wall)
+
+
+def _judge_pose(X_WC: np.ndarray, X_goal: np.ndarray, tol: Tolerances, t: float) -> tuple[str, str]:
+    e = pose_error(X_WC, X_goal)
+    dt_max, angle = float(np.abs(e["translation"]).max()), e["angle"]
+    if dt_max <= tol.translation and angle <= tol.rotation:
+        return "converged", f"converged at t = {t:.2f} s"
+    return "pose-mismatch", (f"features converged at t = {t:.2f} s but the camera pose did not: translation "
+                             f"error {dt_max * 1e3:.3g} mm, rotation error {angle:.3g} rad (yaw {e['yaw']:.3g} rad)")
