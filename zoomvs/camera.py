@@ -68,8 +68,9 @@ class ZoomCamera:
         """Homogeneous pixel points p = K P_C / Z (n×3); raises if a point is not in front of the camera."""
         Z = points_C[:, 2]
         if np.any(Z <= 1e-9):
-            i = int(np.argmin(Z))
-            raise GeometryError(f"point {i + 1} is behind the camera (depth Z = {Z[i]:.4g} m)")
+            behind = np.flatnonzero(Z <= 1e-9)
+            which = ", ".join(f"{i + 1} (Z = {Z[i]:.3g} m)" for i in behind)
+            raise GeometryError(f"point{'s' if len(behind) > 1 else ''} {which} {'are' if len(behind) > 1 else 'is'} behind the camera")
         return (points_C / Z[:, None]) @ self.intrinsics(f).T
 
     def inside(self, p: np.ndarray) -> np.ndarray:

@@ -1,0 +1,61 @@
+import numpy as np
+import pytest
+
+from zoomvs.depth import AdaptiveDepth, DepthObservation, TrueDepth, make_estimator
+from zoomvs.errors import ConfigError
+
+from conftest import run_experiment
+
+
+def test_prediction_error_term_identifies_the_depths_with_rich_motion():
+    """γ1 = 0: the implicit prediction-error step drives ε̂ to ε whenever W̄ᵀW̄ is full rank."""
+    rng = np.random.default_rng(0)
+    eps = rng.uniform(0.3, 0.7, 12)
+    est = AdaptiveDepth(np.full(12, 0.5), gamma1=0.0, gamma2=1e3, depth_range=(0.1, 10.0))
+    for _ in range(30):
+        W = rng.normal(size=(24, 12))
+        known = rng.normal(size=24)
+        est.update(DepthObservation(np.zeros(24), eps, W @ eps + known, W, known, dt=0.01))
+    assert np.allclose(est.eps, eps, atol=1e-9)
+
+
+def test_tracking_term_follows_the_lyapunov_gradient():
+    """γ2 = 0: one step moves ε̂ by dt γ1 W̄ᵀ s̃ (then the projection)."""
+    rng = np.random.default_rng(1)
+    W, s_tilde, eps0 = rng.normal(size=(24, 12)), rng.normal(size=24) * 1e-3, np.full(12, 0.5)
+    est = AdaptiveDepth(eps0, gamma1=2.0, gamma2=0.0)
+    est.update(DepthObservation(s_tilde, eps0, np.zeros(24), W, np.zeros(24), dt=0.01))
+    assert np.allclose(est.eps, eps0 + 0.01 * 2.0 * W.T @ s_tilde)
+
+
+def test_estimates_are_projected_onto_the_depth_range():
+    est = AdaptiveDepth(np.array([20.0, 0.5, 0.01]), depth_range=(0.5, 4.0))
+    assert np.allclose(est.eps, [2.0, 0.5, 0.25])  # ε ∈ [1/4, 1/0.5]
+    W = np.eye(3)
+    est.update(DepthObservation(np.zeros(3), est.eps, np.array([100.0, -100.0, 0.0]), W, np.zeros(3), dt=1.0))
+    assert np.all(est.eps >= 0.25) and np.all(est.eps <= 2.0)
+
+
+def test_bad_estimator_options_are_errors():
+    with pytest.raises(ConfigError, match="unknown depth estimator 'kalman'; allowed: fixed, true, adaptive"):
+        make_estimator("kalman", np.ones(3))
+    with pytest.raises(ConfigError, match="depth_range"):
+        AdaptiveDepth(np.ones(3), depth_range=(2.0, 1.0))
+
+
+@pytest.mark.parametrize("name", ["paper-sim2", "paper-sim2-moment", "paper-sim2-literal"])
+def test_lyapunov_function_never_increases_with_true_depths(name):
+    """ε̂ = ε (ε̃ = 0): V = ½‖s̃‖², and V̇ = −λ s̃ᵀ Ĵ Ĵ⁺ s̃ ≤ 0 along the whole discrete run."""
+    run, _ = run_experiment(name, make_estimator=lambda: TrueDepth(np.ones(12)))
+    V = 0.5 * np.sum(run.log.s_tilde ** 2, axis=1)
+    assert len(V) > 1000
+    increase = np.diff(V)
+    assert np.all(increase <= 1e-12 * V[:-1]), f"V increased by {increase.max():.3g} at step {int(np.argmax(increase))}"
+
+
+@pytest.mark.parametrize("dt", [0.005, 0.01, 0.02])
+@pytest.mark.parametrize("name", ["paper-sim2", "paper-sim3", "paper-sim2-moment"])
+def test_adaptive_depth_converges_over_a_range_of_control_periods(name, dt):
+    run, summary = run_experiment(name, dt=dt)
+    assert run.outcome == "converged", run.message
+    assert max(summary["final"][k] for k in ("err_x_mm", "err_y_mm", "err_z_mm")) < 0.01
