@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import lapack
 
 from ..errors import ConfigError
 
@@ -27,4 +28,8 @@ class PseudoInverseLaw:
                 f_rate: float) -> np.ndarray:
         """q̇ for error s̃, feature Jacobian Ĵ (m×6), camera Jacobian J_cam (6×nv) and zoom rate ḟ."""
         A = J_s @ J_cam
-        return -np.linalg.lstsq(A, self.gain * s_tilde + s_f * f_rate, rcond=1e-10)[0]
+        # minimum-norm least squares by SVD (LAPACK gelss, called directly: numpy's lstsq wrapper costs
+        # more than the solve); singular values below 1e-10 σ_max are dropped, so an unobservable
+        # direction (the literal three-point space's ω_z) is never commanded
+        x = lapack.dgelss(A, self.gain * s_tilde + s_f * f_rate, cond=1e-10)[1]
+        return -x[:A.shape[1]]

@@ -50,3 +50,15 @@ def test_stress_start_zooms_the_points_back_into_the_image(name):
 def test_pixel_ibvs_baseline_fails_when_the_desired_image_is_at_another_zoom():
     run, summary = run_experiment("paper-sim2-pixel")
     assert not run.success
+
+
+def test_adaptive_depth_finishes_where_fixed_depth_cannot():
+    """1 % per-point errors in the initial depths: the three-point-angle Jacobian's translational columns
+    depend on depth *differences* (the target's relief is ~2 % of its distance), so fixed estimates
+    leave a mm-level error after 80 s while the adaptive law converges (the paper's Sim 1 vs Sim 2)."""
+    fixed_run, fixed = run_experiment("paper-sim1-depth-noise")
+    adaptive_run, adaptive = run_experiment("paper-sim2-depth-noise")
+    assert not fixed_run.success
+    assert max(fixed["final"][k] for k in ("err_x_mm", "err_y_mm", "err_z_mm")) > 0.1
+    assert adaptive_run.outcome == "converged", adaptive_run.message
+    assert max(adaptive["final"][k] for k in ("err_x_mm", "err_y_mm", "err_z_mm")) < 0.01

@@ -41,6 +41,10 @@ class ZoomCamera:
         if not 0 < lo < hi:
             raise ConfigError(f"camera: the lens range f_range must satisfy 0 < min < max (got {self.f_range})")
 
+    @property
+    def _size(self) -> np.ndarray:
+        return np.array((self.width, self.height))
+
     def check_focal_length(self, f: float, what: str = "f") -> float:
         """Return ``f`` if it lies in the lens range, else raise :class:`ConfigError`."""
         lo, hi = self.f_range
@@ -64,14 +68,15 @@ class ZoomCamera:
             [0.0, 0.0, 0.0],
         ])
 
-    def project(self, points_C: np.ndarray, f: float) -> np.ndarray:
-        """Homogeneous pixel points p = K P_C / Z (n×3); raises if a point is not in front of the camera."""
+    def project(self, points_C: np.ndarray, f: float, K: np.ndarray | None = None) -> np.ndarray:
+        """Homogeneous pixel points p = K P_C / Z (n×3), K = K(f) unless given; raises if a point is not
+        in front of the camera."""
         Z = points_C[:, 2]
         if np.any(Z <= 1e-9):
             behind = np.flatnonzero(Z <= 1e-9)
             which = ", ".join(f"{i + 1} (Z = {Z[i]:.3g} m)" for i in behind)
             raise GeometryError(f"point{'s' if len(behind) > 1 else ''} {which} {'are' if len(behind) > 1 else 'is'} behind the camera")
-        return (points_C / Z[:, None]) @ self.intrinsics(f).T
+        return (points_C / Z[:, None]) @ (self.intrinsics(f) if K is None else K).T
 
     def inside(self, p: np.ndarray) -> np.ndarray:
         """Boolean mask of the points with 0 ≤ u ≤ W and 0 ≤ v ≤ H."""
@@ -79,8 +84,8 @@ class ZoomCamera:
 
     def border_distance(self, p: np.ndarray) -> float:
         """δ = min over all points of min(u, v, W − u, H − v) (px); negative when a point is outside."""
-        u, v = p[:, 0], p[:, 1]
-        return float(min(u.min(), v.min(), (self.width - u).min(), (self.height - v).min()))
+        uv = p[:, :2]
+        return float(min(uv.min(), (self._size - uv).min()))
 
 
 def normalized(p: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -17,6 +17,7 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import lapack
 
 from .errors import ConfigError
 
@@ -88,8 +89,14 @@ class AdaptiveDepth(DepthEstimator):
             return self.eps
         W, dt = obs.regressor, obs.dt
         rhs = self.eps + dt * (W.T @ (self.gamma1 * obs.s_tilde + self.gamma2 * (obs.s_rate - obs.known_rate)))
-        A = np.eye(len(self.eps)) + (dt * self.gamma2) * (W.T @ W)
-        self.eps = np.clip(np.linalg.solve(A, rhs), *self.eps_bounds)
+        A = W.T @ W
+        A *= dt * self.gamma2
+        A.flat[::len(A) + 1] += 1.0  # I + dt γ2 W̄ᵀW̄, symmetric positive definite
+        _, eps, info = lapack.dposv(A, rhs)
+        if info != 0:  # pragma: no cover - I + (PSD) is always SPD
+            raise np.linalg.LinAlgError(f"adaptive depth: Cholesky solve failed (info {info})")
+        lo, hi = self.eps_bounds
+        self.eps = np.minimum(np.maximum(eps, lo), hi)
         return self.eps
 
 

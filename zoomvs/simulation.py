@@ -128,12 +128,13 @@ def simulate(sc: Scenario) -> Run:
     k = 0
     for k in range(steps):
         P_C = points_in_frame(plant.X_WC, sc.points_W)
+        K = cam.intrinsics(plant.f)
         try:
-            p = cam.project(P_C, plant.f)
+            p = cam.project(P_C, plant.f, K)
         except GeometryError as exc:
             outcome, message = "behind-camera", f"t = {k * dt:.2f} s: {exc}"
             break
-        lin = linearize(space, p, cam.intrinsics(plant.f), plant.f)
+        lin = linearize(space, p, K, plant.f)
         s_tilde = space.error(lin.s, s_star)
         eps_true = 1.0 / P_C[:, 2]
         if prev is None:

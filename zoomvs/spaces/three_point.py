@@ -12,6 +12,8 @@ to zoom (not to aspect-ratio or skew changes); its error is wrapped to (−π, �
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.linalg import lapack
 
@@ -69,37 +71,40 @@ class ThreePointSpace(FeatureSpace):
             self._others_cache = (n, np.setdiff1d(np.arange(n), self.references))
         return self._others_cache[1]
 
+    def _angle(self, p: np.ndarray) -> tuple[float, float, float]:
+        """(θ12, Δu, Δv) of the segment p_r1 → p_r2."""
+        du = float(p[self.references[1], 0] - p[self.references[0], 0])
+        dv = float(p[self.references[1], 1] - p[self.references[0], 1])
+        return math.atan2(dv, du), du, dv
+
     def features(self, p: np.ndarray) -> np.ndarray:
         q = _inverse(p[list(self.references)].T) @ p[self._others(len(p))].T  # 3×(n−3)
         s = q.T.ravel()
-        if self.with_angle:
-            d = p[self.references[1]] - p[self.references[0]]
-            s = np.append(s, self.angle_weight * np.arctan2(d[1], d[0]))
-        return s
+        return np.append(s, self.angle_weight * self._angle(p)[0]) if self.with_angle else s
 
     def sensitivity(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = len(p)
         refs, others = list(self.references), self._others(n)
+        n_o = len(others)
         Qinv = _inverse(p[refs].T)
         q = Qinv @ p[others].T  # 3×(n−3): column k is q of point others[k]
-        # dq_i = Q⁻¹[:, :2] · Σ_j C_ij dp_j with C_ij = δ_ij − q_ji (j a reference)
-        C = np.zeros((len(others), n))
-        C[np.arange(len(others)), others] = 1.0
-        C[:, refs] = -q.T
-        D = (C[:, None, :, None] * Qinv[None, :, None, :2]).reshape(3 * len(others), n, 2)
+        D = np.zeros((3 * n_o + self.with_angle, n, 2))
+        # dq_i = Q⁻¹[:, :2] (dp_i − Σ_j q_ji dp_rj): rows of point i, columns of i and of the references
+        D_q = D[:3 * n_o].reshape(n_o, 3, n, 2)
+        D_q[np.arange(n_o), :, others, :] = Qinv[:, :2]
+        D_q[:, :, refs, :] = -q.T[:, None, :, None] * Qinv[None, :, None, :2]
         s = q.T.ravel()
         if self.with_angle:
-            d = (p[refs[1]] - p[refs[0]])[:2]
-            g = self.angle_weight * np.array([-d[1], d[0]]) / (d @ d)
-            row = np.zeros((1, n, 2))
-            row[0, refs[1]], row[0, refs[0]] = g, -g
-            D = np.concatenate((D, row))
-            s = np.append(s, self.angle_weight * np.arctan2(d[1], d[0]))
+            theta, du, dv = self._angle(p)
+            w = self.angle_weight / (du * du + dv * dv)
+            D[-1, refs[1]] = (-w * dv, w * du)
+            D[-1, refs[0]] = (w * dv, -w * du)
+            s = np.append(s, self.angle_weight * theta)
         return s, D
 
     def error(self, s: np.ndarray, s_star: np.ndarray) -> np.ndarray:
         e = s - s_star
         if self.with_angle:
             w = self.angle_weight
-            e[-1] = w * (np.pi - np.mod(np.pi - e[-1] / w, 2 * np.pi))  # wrap to (−π, π] in angle units
+            e[-1] = w * (math.pi - (math.pi - float(e[-1]) / w) % (2 * math.pi))  # wrap to (−π, π]
         return e
