@@ -3,6 +3,8 @@
 import numpy as np
 import pytest
 
+from zoomvs.report import summary_lines
+
 from conftest import run_experiment
 
 OBSERVABLE = ["paper-sim1", "paper-sim2", "paper-sim3",
@@ -45,6 +47,9 @@ def test_stress_start_zooms_the_points_back_into_the_image(name):
     assert run.log.f[first_inside] < run.log.f[0]  # it zoomed out to get them back
     assert np.all(run.log.delta[first_inside:] >= 0)  # and never lost one again
     assert run.outcome == "converged", run.message
+    text = "\n".join(summary_lines(summary, None))
+    assert f"points outside the image for {summary['time_outside_image_s']:.2f} s" in text
+    assert f"({summary['points_outside_at_start']} outside at the start)" in text
 
 
 def test_pixel_ibvs_baseline_fails_when_the_desired_image_is_at_another_zoom():

@@ -40,10 +40,7 @@ class ZoomCamera:
         lo, hi = self.f_range
         if not 0 < lo < hi:
             raise ConfigError(f"camera: the lens range f_range must satisfy 0 < min < max (got {self.f_range})")
-
-    @property
-    def _size(self) -> np.ndarray:
-        return np.array((self.width, self.height))
+        object.__setattr__(self, "_size", np.array((self.width, self.height), dtype=float))
 
     def check_focal_length(self, f: float, what: str = "f") -> float:
         """Return ``f`` if it lies in the lens range, else raise :class:`ConfigError`."""

@@ -22,7 +22,7 @@ from scipy.linalg import lapack
 from .errors import ConfigError
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class DepthObservation:
     """What the loop knows at step k about the motion over [k−1, k]."""
 

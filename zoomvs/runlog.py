@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import zipfile
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +28,7 @@ class RunLogError(ZoomvsError):
 
 def save_run(path: str | Path, run: Run, summary: dict[str, Any]) -> Path:
     path = Path(path)
-    meta = {"format": FORMAT, "version": VERSION, "summary": summary, "camera": vars(run.scenario.camera),
+    meta = {"format": FORMAT, "version": VERSION, "summary": summary, "camera": asdict(run.scenario.camera),
             "X_goal": run.scenario.X_goal.tolist(), "f_goal": run.scenario.f_goal,
             "points_W": run.scenario.points_W.tolist(), "dt": run.scenario.dt}
     arrays = {name: value for name, value in vars(run.log).items()}

@@ -7,6 +7,7 @@ Success is judged on the true camera pose (a simulation knows it), never on ‖s
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -150,10 +151,11 @@ def simulate(sc: Scenario) -> Run:
         qdot = sc.law.command(s_tilde, J, J_cam, lin.s_f, f_rate)
         twist = J_cam @ qdot
 
-        err = float(np.sqrt(s_tilde @ s_tilde))
+        err = math.sqrt(s_tilde @ s_tilde)
         log.t[k], log.X_WC[k], log.f[k], log.f_rate[k] = k * dt, plant.X_WC, plant.f, f_rate
         log.p[k], log.s_tilde[k], log.eps_hat[k], log.eps_true[k] = p[:, :2], s_tilde, eps_hat, eps_true
-        log.twist[k], log.delta[k], log.gradient[k] = twist, delta, np.linalg.norm(J.T @ s_tilde)
+        gradient = J.T @ s_tilde
+        log.twist[k], log.delta[k], log.gradient[k] = twist, delta, math.sqrt(gradient @ gradient)
         best[k] = err if k == 0 else min(err, best[k - 1])
         if err < tol.features:
             outcome, message = _judge_pose(plant.X_WC, sc.X_goal, tol, k * dt)

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-
-import numpy as np
 
 from .errors import ConfigError
 
@@ -36,7 +35,7 @@ class ZoomRule:
         return 0.0
 
     def next_focal_length(self, f: float, delta: float, dt: float, f_range: tuple[float, float]) -> float:
-        return float(np.clip(f * np.exp(self.log_rate(delta) * dt), *f_range))
+        return min(max(f * math.exp(self.log_rate(delta) * dt), f_range[0]), f_range[1])
 
 
 @dataclass(frozen=True)

@@ -42,7 +42,7 @@ class FeatureSpace(ABC):
         """Raise :class:`~zoomvs.errors.GeometryError` if ``p`` is degenerate for this space."""
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Linearization:
     """s and its first-order model at one image: ṡ = W(v) ε + J_R ω + s_f ḟ.
 

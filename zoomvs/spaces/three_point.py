@@ -93,13 +93,15 @@ class ThreePointSpace(FeatureSpace):
         D_q = D[:3 * n_o].reshape(n_o, 3, n, 2)
         D_q[np.arange(n_o), :, others, :] = Qinv[:, :2]
         D_q[:, :, refs, :] = -q.T[:, None, :, None] * Qinv[None, :, None, :2]
-        s = q.T.ravel()
-        if self.with_angle:
-            theta, du, dv = self._angle(p)
-            w = self.angle_weight / (du * du + dv * dv)
-            D[-1, refs[1]] = (-w * dv, w * du)
-            D[-1, refs[0]] = (w * dv, -w * du)
-            s = np.append(s, self.angle_weight * theta)
+        if not self.with_angle:
+            return q.T.ravel(), D
+        s = np.empty(len(D))
+        s[:-1] = q.T.ravel()
+        theta, du, dv = self._angle(p)
+        s[-1] = self.angle_weight * theta
+        w = self.angle_weight / (du * du + dv * dv)
+        D[-1, refs[1]] = (-w * dv, w * du)
+        D[-1, refs[0]] = (w * dv, -w * du)
         return s, D
 
     def error(self, s: np.ndarray, s_star: np.ndarray) -> np.ndarray:
