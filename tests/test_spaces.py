@@ -31,7 +31,7 @@ def test_pixel_sensitivity_matches_finite_differences(name, skewed_camera):
             dp = np.zeros_like(p)
             dp[j, c] = h
             numeric = (space.features(p + dp) - space.features(p - dp)) / (2 * h)
-            assert np.allclose(D[:, j, c], numeric, rtol=1e-6, atol=1e-9 * np.abs(D).max()), f"point {j}, coordinate {c}"
+            assert np.allclose(D[:, 2 * j + c], numeric, rtol=1e-6, atol=1e-9 * np.abs(D).max()), f"point {j}, coordinate {c}"
 
 
 @pytest.mark.parametrize("name", ALL)

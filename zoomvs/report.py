@@ -187,7 +187,7 @@ def write_run_report(run: Run, summary: dict[str, Any], paper: dict[str, Any] | 
 
 def comparison_table(rows: list[tuple[dict[str, Any], dict[str, Any] | None]]) -> str:
     """Markdown table of several runs, with the paper's figures where the run reproduces one."""
-    head = ("| experiment | space | depth | outcome | t conv (s) | \\|x\\| mm | \\|y\\| mm | \\|z\\| mm | yaw (rad) | final f (mm) "
+    head = ("| experiment | space | depth | outcome | t end (s) | \\|x\\| mm | \\|y\\| mm | \\|z\\| mm | yaw (rad) | final f (mm) "
             "| min δ (px) | outside (s) | at 22 s: \\|x\\|, \\|y\\|, \\|z\\| mm | wall (s) | paper \\|x\\|, \\|y\\|, \\|z\\| mm; f |")
     lines = [head, "|" + "---|" * (head.count("|") - head.count("\\|") - 1)]
     for s, paper in rows:

@@ -1,12 +1,14 @@
 """The contract of a feature space and the linearization every controller and estimator reads.
 
 A space maps the pixel points p (n×3, homogeneous) to a feature vector s and gives its sensitivity
-∂s/∂p (m×n×2). Everything else follows once, here, for every space: with ṗ_i = J_i v_c + (∂p_i/∂f) ḟ,
+D = ∂s/∂p as an m×2n matrix (column 2j + c is ∂s/∂p_j[c], c ∈ {u, v}). Everything else follows once,
+here, for every space: with ṗ_i = J_i v_c + (∂p_i/∂f) ḟ,
 
-    ṡ = Σ_i ∂s/∂p_i ṗ_i = W(v) ε + J_R ω + s_f ḟ,
+    ṡ = D ṗ = W(v) ε + J_R ω + s_f ḟ,
 
-where W(v)[:, i] = ∂s/∂p_i · K L_t(m_i) v is linear in v and free of depth, J_R = Σ_i ∂s/∂p_i K L_R(m_i)
-and s_f = Σ_i ∂s/∂p_i ∂p_i/∂f (zero in the invariant spaces). So Ĵ(ε̂) = [W-part(ε̂) | J_R].
+where, with c = (u0, v0), A = K[:2, :2] and d_i = p_i − c: K L_t(m_i) = [−A | d_i] (at unit inverse
+depth) and ∂p_i/∂f = d_i / f. So W(v)[:, i] = D_i [−A | d_i] v, J_R = D · K L_R(m) and s_f = D d / f
+(zero in the invariant spaces), and Ĵ(ε̂) = [D diag(ε̂ ⊗ 1₂) T | J_R] with T the stacked [−A | d_i].
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ class FeatureSpace(ABC):
 
     @abstractmethod
     def sensitivity(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(s, ∂s/∂p) with ∂s/∂p of shape (m, n, 2), from one factorization."""
+        """(s, D) with D = ∂s/∂p of shape (m, 2n), column 2j + c for coordinate c of point j."""
 
     def error(self, s: np.ndarray, s_star: np.ndarray) -> np.ndarray:
         """s̃ = s − s* (spaces with angles wrap them)."""
@@ -44,42 +46,39 @@ class FeatureSpace(ABC):
 
 @dataclass(slots=True)
 class Linearization:
-    """s and its first-order model at one image: ṡ = W(v) ε + J_R ω + s_f ḟ.
-
-    With c = (u0, v0), A = K[:2, :2] and d_i = p_i − c: K L_t(m_i) = [−A | d_i] and ∂p_i/∂f = d_i / f.
-    """
+    """s and its first-order model at one image: ṡ = W(v) ε + J_R ω + s_f ḟ."""
 
     s: np.ndarray  #: features (m,)
-    ds_dp: np.ndarray  #: D = ∂s/∂p (m, n, 2)
-    A: np.ndarray  #: K[:2, :2]
-    h: np.ndarray  #: (m, n): column i is D_i d_i
+    ds_dp: np.ndarray  #: D = ∂s/∂p (m, 2n)
+    T: np.ndarray  #: (2n, 3): rows 2i, 2i+1 are K L_t(m_i) at unit inverse depth, [−A | d_i]
     J_R: np.ndarray  #: rotational part (m, 3)
     s_f: np.ndarray  #: ∂s/∂f (m,)
 
     def jacobian(self, eps: np.ndarray) -> np.ndarray:
-        """Ĵ(ε) (m×6), twist order (v, ω): translational columns [−(Σ_i ε_i D_i) A | h ε]."""
+        """Ĵ(ε) (m×6), twist order (v, ω)."""
         J = np.empty((len(self.s), 6))
-        J[:, :2] = -(self.ds_dp.transpose(0, 2, 1) @ eps) @ self.A
-        J[:, 2] = self.h @ eps
+        J[:, :3] = (self.ds_dp * np.repeat(eps, 2)) @ self.T
         J[:, 3:] = self.J_R
         return J
 
     def regressor(self, v: np.ndarray) -> np.ndarray:
         """W(v) (m×n), column i = D_i K L_t(m_i) v: the translational feature velocity is W(v) ε."""
-        return self.h * v[2] - self.ds_dp @ (self.A @ v[:2])
+        x = self.ds_dp * (self.T @ v)
+        return x[:, 0::2] + x[:, 1::2]
 
 
 def linearize(space: FeatureSpace, p: np.ndarray, K: np.ndarray, f: float) -> Linearization:
     """Evaluate s and its model at pixel points p seen with intrinsics K = K(f) (zoom encoder)."""
     s, D = space.sensitivity(p)
-    m, n = D.shape[:2]
+    n = len(p)
     A = K[:2, :2]
     d = p[:, :2] - K[:2, 2]
-    h = D[:, :, 0] * d[:, 0] + D[:, :, 1] * d[:, 1]
+    T = np.empty((n, 2, 3))
+    T[:, :, :2] = -A
+    T[:, :, 2] = d
     y = d[:, 1] / A[1, 1]
     x = (d[:, 0] - A[0, 1] * y) / A[0, 0]
     xy = x * y
-    # K L_R(m_i): rows u = A00 L_R,u + A01 L_R,v and v = A11 L_R,v, stacked (n, 2, 3)
-    Lu, Lv = np.array((xy, -1.0 - x * x, y)), np.array((1.0 + y * y, -xy, -x))
-    KL_R = np.array((A[0, 0] * Lu + A[0, 1] * Lv, A[1, 1] * Lv)).transpose(2, 0, 1).reshape(2 * n, 3)
-    return Linearization(s=s, ds_dp=D, A=A, h=h, J_R=D.reshape(m, 2 * n) @ KL_R, s_f=h.sum(axis=1) / f)
+    L_R = np.array((xy, -1.0 - x * x, y, 1.0 + y * y, -xy, -x)).T.reshape(n, 2, 3)
+    KL_R = (A @ L_R).reshape(2 * n, 3)
+    return Linearization(s=s, ds_dp=D, T=T.reshape(2 * n, 3), J_R=D @ KL_R, s_f=(D @ d.ravel()) / f)

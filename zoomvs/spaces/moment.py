@@ -58,7 +58,8 @@ class MomentSpace(FeatureSpace):
         # direction dp_j = e_c: Y = (t_c q_jᵀ + q_j t_cᵀ) / n, stored (j, c, a, b)
         Y = t.T[None, :, :, None] * q[:, None, None, :]
         X = (Y + Y.transpose(0, 1, 3, 2)) * (_UPPER_HALF_DIAG / n)
-        # dq_i[a] = −Σ_b X[a, b] q_i[b] + δ_ij t_c[a], for a ∈ {u, v}
-        D = -(X[:, :, :2, :].reshape(4 * n, 3) @ q.T).reshape(n, 2, 2, n).transpose(3, 2, 0, 1)
-        D[np.arange(n), :, np.arange(n), :] += t[:2]
-        return q[:, :2].ravel(), D.reshape(2 * n, n, 2)
+        # dq_i[a] = −Σ_b X[a, b] q_i[b] + δ_ij t_c[a], for a ∈ {u, v}; computed as (j, c, a, i)
+        D = -(X[:, :, :2, :].reshape(4 * n, 3) @ q.T).reshape(n, 2, 2, n)
+        diagonal = np.arange(n)
+        D[diagonal, :, :, diagonal] += t[:2].T
+        return q[:, :2].ravel(), D.transpose(3, 2, 0, 1).reshape(2 * n, 2 * n)

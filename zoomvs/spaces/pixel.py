@@ -16,5 +16,4 @@ class PixelSpace(FeatureSpace):
         return p[:, :2].ravel()
 
     def sensitivity(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        n = len(p)
-        return self.features(p), np.eye(2 * n).reshape(2 * n, n, 2)
+        return self.features(p), np.eye(2 * len(p))

@@ -88,11 +88,12 @@ class ThreePointSpace(FeatureSpace):
         n_o = len(others)
         Qinv = _inverse(p[refs].T)
         q = Qinv @ p[others].T  # 3×(n−3): column k is q of point others[k]
-        D = np.zeros((3 * n_o + self.with_angle, n, 2))
-        # dq_i = Q⁻¹[:, :2] (dp_i − Σ_j q_ji dp_rj): rows of point i, columns of i and of the references
-        D_q = D[:3 * n_o].reshape(n_o, 3, n, 2)
-        D_q[np.arange(n_o), :, others, :] = Qinv[:, :2]
-        D_q[:, :, refs, :] = -q.T[:, None, :, None] * Qinv[None, :, None, :2]
+        # dq_i = Q⁻¹[:, :2] Σ_j C_ij dp_j with C_ij = δ_ij − q_ji (j a reference): D = C ⊗ Q⁻¹[:, :2]
+        C = np.zeros((n_o, n))
+        C[np.arange(n_o), others] = 1.0
+        C[:, refs] = -q.T
+        D = np.empty((3 * n_o + self.with_angle, 2 * n))
+        np.multiply(C[:, None, :, None], Qinv[None, :, None, :2], out=D[:3 * n_o].reshape(n_o, 3, n, 2))
         if not self.with_angle:
             return q.T.ravel(), D
         s = np.empty(len(D))
@@ -100,8 +101,9 @@ class ThreePointSpace(FeatureSpace):
         theta, du, dv = self._angle(p)
         s[-1] = self.angle_weight * theta
         w = self.angle_weight / (du * du + dv * dv)
-        D[-1, refs[1]] = (-w * dv, w * du)
-        D[-1, refs[0]] = (w * dv, -w * du)
+        D[-1] = 0.0
+        D[-1, 2 * refs[1]:2 * refs[1] + 2] = (-w * dv, w * du)
+        D[-1, 2 * refs[0]:2 * refs[0] + 2] = (w * dv, -w * du)
         return s, D
 
     def error(self, s: np.ndarray, s_star: np.ndarray) -> np.ndarray:
