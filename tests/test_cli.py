@@ -120,3 +120,14 @@ def test_console_script_exit_status():
     assert result.returncode == 2
     assert result.stderr.startswith("zoomvs: error: unknown experiment 'nope'")
     assert "Traceback" not in result.stderr
+
+
+def test_controllers_live_in_the_zoomvs_namespace_only():
+    """control/ is installed as zoomvs.control: no top-level `control` that would shadow python-control."""
+    import importlib.util
+
+    import zoomvs.control
+
+    assert Path(zoomvs.control.__file__).parent.name == "control"
+    spec = importlib.util.find_spec("control")
+    assert spec is None or Path(spec.origin).parent != Path(zoomvs.control.__file__).parent
