@@ -122,12 +122,10 @@ def test_console_script_exit_status():
     assert "Traceback" not in result.stderr
 
 
-def test_controllers_live_in_the_zoomvs_namespace_only():
-    """control/ is installed as zoomvs.control: no top-level `control` that would shadow python-control."""
-    import importlib.util
-
-    import zoomvs.control
-
-    assert Path(zoomvs.control.__file__).parent.name == "control"
-    spec = importlib.util.find_spec("control")
-    assert spec is None or Path(spec.origin).parent != Path(zoomvs.control.__file__).parent
+def test_controllers_live_in_the_zoomvs_namespace_only(tmp_path):
+    """control/ is installed as zoomvs.control: no top-level `control` that would shadow python-control
+    (checked from another folder, so that the checkout itself is not on sys.path)."""
+    code = ("import importlib.util, pathlib, zoomvs.control as c; s = importlib.util.find_spec('control'); "
+            "print(pathlib.Path(c.__file__).parent.name, s is None or pathlib.Path(s.origin).parent != pathlib.Path(c.__file__).parent)")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path)
+    assert result.stdout.split() == ["control", "True"], result.stderr
