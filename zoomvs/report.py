@@ -25,16 +25,28 @@ def _save(fig: plt.Figure, path: Path) -> Path:
     return path
 
 
+def _margins(zoom) -> list[tuple[float, str, str]]:
+    """(δ, line style, label) of the zoom policy's margins, if it has them."""
+    pairs = ((getattr(zoom, "delta_min", None), "--", "δ_min"), (getattr(zoom, "delta_max", None), ":", "δ_max"))
+    return [(d, style, label) for d, style, label in pairs if d is not None]
+
+
+def _finish(ax: plt.Axes, ylabel: str, xlabel: str | None = None) -> None:
+    ax.set_ylabel(ylabel)
+    if xlabel:
+        ax.set_xlabel(xlabel)
+    ax.legend()
+    ax.grid(alpha=0.3)
+
+
 def plot_image(run: Run, path: Path) -> Path:
     """Image-point trajectories with the border and the δ_min / δ_max margins."""
     cam, log = run.scenario.camera, run.log
     W, H = cam.width, cam.height
     fig, ax = plt.subplots(figsize=(6, 6))
     ax.add_patch(Rectangle((0, 0), W, H, fill=False, lw=1.5, color="k", label="image border"))
-    zoom = run.scenario.zoom
-    for d, style, label in ((getattr(zoom, "delta_min", None), "--", "δ_min"), (getattr(zoom, "delta_max", None), ":", "δ_max")):
-        if d is not None:
-            ax.add_patch(Rectangle((d, d), W - 2 * d, H - 2 * d, fill=False, ls=style, color="gray", label=f"{label} = {d:g} px"))
+    for d, style, label in _margins(run.scenario.zoom):
+        ax.add_patch(Rectangle((d, d), W - 2 * d, H - 2 * d, fill=False, ls=style, color="gray", label=f"{label} = {d:g} px"))
     ax.plot(log.p[:, :, 0], log.p[:, :, 1], color="tab:blue", lw=0.8)
     ax.plot(log.p[0, :, 0], log.p[0, :, 1], "^", color="tab:green", label="start")
     ax.plot(run.p_star[:, 0], run.p_star[:, 1], "*", color="tab:red", ms=10, label=f"desired (f* = {run.scenario.f_goal * 1e3:g} mm)")
@@ -58,15 +70,10 @@ def plot_pose_error(run: Run, path: Path) -> Path:
     tr = np.array([e["translation"] for e in errors]) * 1e3
     for i, axis in enumerate("xyz"):
         a.plot(t, tr[:, i], label=axis)
-    a.set_ylabel("translation error (mm)")
-    a.legend()
-    a.grid(alpha=0.3)
+    _finish(a, "translation error (mm)")
     b.plot(t, [e["yaw"] for e in errors], label="about z (yaw)")
     b.plot(t, [e["tilt"] for e in errors], label="tilt of the optical axis")
-    b.set_ylabel("rotation error (rad)")
-    b.set_xlabel("t (s)")
-    b.legend()
-    b.grid(alpha=0.3)
+    _finish(b, "rotation error (rad)", "t (s)")
     a.set_title(f"{run.scenario.name}: camera pose error (goal frame)")
     return _save(fig, path)
 
@@ -84,22 +91,16 @@ def plot_feature_error(run: Run, path: Path) -> Path:
 
 
 def plot_zoom(run: Run, path: Path) -> Path:
-    log, zoom = run.log, run.scenario.zoom
+    log = run.log
     fig, (a, b) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
-    a.plot(log.t, log.f * 1e3)
+    a.plot(log.t, log.f * 1e3, label="f")
     a.axhline(run.scenario.f_goal * 1e3, color="tab:red", ls=":", label="f* (desired image)")
-    a.set_ylabel("focal length (mm)")
-    a.legend()
-    a.grid(alpha=0.3)
+    _finish(a, "focal length (mm)")
     b.plot(log.t, log.delta, label="δ")
-    for d, style, label in ((getattr(zoom, "delta_min", None), "--", "δ_min"), (getattr(zoom, "delta_max", None), ":", "δ_max")):
-        if d is not None:
-            b.axhline(d, color="gray", ls=style, label=label)
+    for d, style, label in _margins(run.scenario.zoom):
+        b.axhline(d, color="gray", ls=style, label=label)
     b.axhline(0, color="k", lw=0.8)
-    b.set_ylabel("δ (px)")
-    b.set_xlabel("t (s)")
-    b.legend()
-    b.grid(alpha=0.3)
+    _finish(b, "δ (px)", "t (s)")
     a.set_title(f"{run.scenario.name}: zoom and visibility margin")
     return _save(fig, path)
 
@@ -113,11 +114,8 @@ def plot_depth(run: Run, path: Path) -> Path:
         ax.plot(log.t, 1.0 / log.eps_hat[:, i], color=c, ls="--", lw=1.0)
     ax.plot([], [], "k-", lw=0.8, label="true Z")
     ax.plot([], [], "k--", label="estimated Ẑ")
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("depth (m)")
     ax.set_title(f"{run.scenario.name}: estimated vs true depth ({run.scenario.make_estimator().name})")
-    ax.legend()
-    ax.grid(alpha=0.3)
+    _finish(ax, "depth (m)", "t (s)")
     return _save(fig, path)
 
 
