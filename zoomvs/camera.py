@@ -69,7 +69,7 @@ class ZoomCamera:
         """Homogeneous pixel points p = K P_C / Z (n×3), K = K(f) unless given; raises if a point is not
         in front of the camera."""
         Z = points_C[:, 2]
-        if np.any(Z <= 1e-9):
+        if Z.min() <= 1e-9:
             behind = np.flatnonzero(Z <= 1e-9)
             which = ", ".join(f"{i + 1} (Z = {Z[i]:.3g} m)" for i in behind)
             raise GeometryError(f"point{'s' if len(behind) > 1 else ''} {which} {'are' if len(behind) > 1 else 'is'} behind the camera")

@@ -54,7 +54,7 @@ class ThreePointSpace(FeatureSpace):
         self.max_condition = max_condition
         self.angle_weight = angle_weight
         self.name = "three-point-angle" if with_angle else "three-point"
-        self._others_cache: tuple[int, np.ndarray] | None = None
+        self._layout_cache: tuple[int, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def validate(self, p: np.ndarray, image: str) -> None:
         if max(self.references) >= len(p):
@@ -66,10 +66,15 @@ class ThreePointSpace(FeatureSpace):
                 f"reference points {a}, {b}, {c} are collinear or nearly so in the {image} image "
                 f"(condition number {cond:.3g} > {self.max_condition:g}); choose other reference points")
 
-    def _others(self, n: int) -> np.ndarray:
-        if self._others_cache is None or self._others_cache[0] != n:
-            self._others_cache = (n, np.setdiff1d(np.arange(n), self.references))
-        return self._others_cache[1]
+    def _layout(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(reference indices, other indices, C template with the δ_ij entries) for n points."""
+        if self._layout_cache is None or self._layout_cache[0] != n:
+            refs = np.array(self.references)
+            others = np.setdiff1d(np.arange(n), refs)
+            C = np.zeros((len(others), n))
+            C[np.arange(len(others)), others] = 1.0
+            self._layout_cache = (n, refs, others, C)
+        return self._layout_cache[1:]
 
     def _angle(self, p: np.ndarray) -> tuple[float, float, float]:
         """(θ12, Δu, Δv) of the segment p_r1 → p_r2."""
@@ -78,19 +83,19 @@ class ThreePointSpace(FeatureSpace):
         return math.atan2(dv, du), du, dv
 
     def features(self, p: np.ndarray) -> np.ndarray:
-        q = _inverse(p[list(self.references)].T) @ p[self._others(len(p))].T  # 3×(n−3)
+        refs, others, _ = self._layout(len(p))
+        q = _inverse(p[refs].T) @ p[others].T  # 3×(n−3)
         s = q.T.ravel()
         return np.append(s, self.angle_weight * self._angle(p)[0]) if self.with_angle else s
 
     def sensitivity(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = len(p)
-        refs, others = list(self.references), self._others(n)
+        refs, others, C = self._layout(n)
         n_o = len(others)
         Qinv = _inverse(p[refs].T)
         q = Qinv @ p[others].T  # 3×(n−3): column k is q of point others[k]
         # dq_i = Q⁻¹[:, :2] Σ_j C_ij dp_j with C_ij = δ_ij − q_ji (j a reference): D = C ⊗ Q⁻¹[:, :2]
-        C = np.zeros((n_o, n))
-        C[np.arange(n_o), others] = 1.0
+        C = C.copy()
         C[:, refs] = -q.T
         D = np.empty((3 * n_o + self.with_angle, 2 * n))
         np.multiply(C[:, None, :, None], Qinv[None, :, None, :2], out=D[:3 * n_o].reshape(n_o, 3, n, 2))
@@ -102,8 +107,8 @@ class ThreePointSpace(FeatureSpace):
         s[-1] = self.angle_weight * theta
         w = self.angle_weight / (du * du + dv * dv)
         D[-1] = 0.0
-        D[-1, 2 * refs[1]:2 * refs[1] + 2] = (-w * dv, w * du)
-        D[-1, 2 * refs[0]:2 * refs[0] + 2] = (w * dv, -w * du)
+        r0, r1 = 2 * self.references[0], 2 * self.references[1]
+        D[-1, r1], D[-1, r1 + 1], D[-1, r0], D[-1, r0 + 1] = -w * dv, w * du, w * dv, -w * du
         return s, D
 
     def error(self, s: np.ndarray, s_star: np.ndarray) -> np.ndarray:
