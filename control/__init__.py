@@ -1,5 +1,17 @@
-"""zoomvs.control: the controllers (installed from the top-level ``control/`` folder)."""
+"""zoomvs.control: the controllers (installed from the top-level ``control/`` folder).
 
-from .pseudo_inverse import PseudoInverseLaw
+- :class:`PseudoInverseController`: the paper's law q̇ = −(Ĵ J_cam)⁺ λ s̃ with the paper's zoom rule;
+- :class:`QPController`: the zoom-visibility QP over [q̇, ζ = ḟ/f, σ], composed of tasks
+  (:mod:`.tasks`), constraint families (:mod:`.constraints`) and a checked solve (:mod:`.solver`).
+"""
 
-__all__ = ["PseudoInverseLaw"]
+from .base import Command, StepInput
+from .constraints import JointLimits, LensLimits, VisibilityBarrier
+from .pseudo_inverse import PseudoInverseController, least_squares
+from .qp import QPController
+from .solver import QPError, QPProblem, check_solvers, solve
+from .tasks import DampingTask, FeatureTask, ZoomTask
+
+__all__ = ["Command", "StepInput", "PseudoInverseController", "least_squares", "QPController", "QPError",
+           "QPProblem", "check_solvers", "solve", "FeatureTask", "ZoomTask", "DampingTask", "VisibilityBarrier",
+           "JointLimits", "LensLimits"]

@@ -1,9 +1,11 @@
-"""The paper's control law (eq. 14), generalized to any actuation: v_c = J_cam q̇ and
+"""The paper's control law (eq. 14) for any actuation v_c = J_cam q̇, with the paper's zoom rule:
 
-    q̇ = −(Ĵ J_cam)⁺ (λ s̃ + s_f ḟ),
+    q̇ = −(Ĵ J_cam)⁺ (λ s̃ + s_f ḟ).
 
-the least-squares command that makes ṡ = −λ s̃. The zoom feed-forward s_f ḟ is zero in the invariant
-spaces (s does not depend on f) and cancels the zoom's own image motion in pixel IBVS."""
+It is the least-squares command that makes ṡ = −λ s̃. For a full-rank Ĵ (m×6, rank 6) and a full-row-
+rank J_cam it equals J_cam⁺ v_c with the camera twist v_c = −Ĵ⁺(λ s̃ + s_f ḟ); for a free camera with
+J_cam a column selection it is the paper's restricted (4-DOF) law. The zoom feed-forward s_f ḟ is zero in
+the invariant spaces and cancels the zoom's own image motion in pixel IBVS."""
 
 from __future__ import annotations
 
@@ -13,23 +15,29 @@ import numpy as np
 from scipy.linalg import lapack
 
 from ..errors import ConfigError
+from .base import Command, StepInput
+
+
+def least_squares(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Minimum-norm x minimizing ‖A x − b‖ by SVD (LAPACK gelss, called directly: numpy's lstsq wrapper
+    costs more than the solve). Singular values below 1e-10 σ_max are dropped, so an unobservable
+    direction (the literal three-point space's ω_z) is never commanded."""
+    return lapack.dgelss(A, b, cond=1e-10)[1][:A.shape[1]]
 
 
 @dataclass(frozen=True)
-class PseudoInverseLaw:
-    gain: float = 0.3  #: λ (1/s)
+class PseudoInverseController:
+    gain: float  #: λ (1/s)
+    zoom: object  #: zoom policy with next_focal_length(f, δ, dt, f_range)
+    f_range: tuple[float, float]  #: lens range (m)
     name: str = "pseudo-inverse"
 
     def __post_init__(self) -> None:
         if not self.gain > 0:
             raise ConfigError(f"controller: gain must be positive (got {self.gain})")
 
-    def command(self, s_tilde: np.ndarray, J_s: np.ndarray, J_cam: np.ndarray, s_f: np.ndarray,
-                f_rate: float) -> np.ndarray:
-        """q̇ for error s̃, feature Jacobian Ĵ (m×6), camera Jacobian J_cam (6×nv) and zoom rate ḟ."""
-        A = J_s @ J_cam
-        # minimum-norm least squares by SVD (LAPACK gelss, called directly: numpy's lstsq wrapper costs
-        # more than the solve); singular values below 1e-10 σ_max are dropped, so an unobservable
-        # direction (the literal three-point space's ω_z) is never commanded
-        x = lapack.dgelss(A, self.gain * s_tilde + s_f * f_rate, cond=1e-10)[1]
-        return -x[:A.shape[1]]
+    def command(self, inp: StepInput) -> Command:
+        f_next = self.zoom.next_focal_length(inp.f, inp.delta, inp.dt, self.f_range)
+        f_rate = (f_next - inp.f) / inp.dt
+        qdot = -least_squares(inp.J_s @ inp.J_cam, self.gain * inp.s_tilde + inp.s_f * f_rate)
+        return Command(qdot, f_rate)

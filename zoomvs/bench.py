@@ -8,6 +8,7 @@ import time
 import numpy as np
 
 from .config import load_experiment
+from .control import StepInput
 from .depth import DepthObservation
 from .simulation import simulate
 from .spaces import linearize
@@ -26,8 +27,8 @@ def time_control_step(experiment: str = "paper-sim2", steps: int = 5000) -> dict
     log, cam, space = run.log, sc.camera, sc.space
     s_star = space.features(sc.desired_image())
     estimator = sc.make_estimator()
-    J_cam = np.eye(6)[:, [0, 1, 2, 5]] if sc.dofs == 4 else np.eye(6)
-    parts = {name: np.empty(steps) for name in ("features+jacobian", "depth update", "zoom rule", "control law", "whole step")}
+    J_cam = sc.make_plant().camera_jacobian()
+    parts = {name: np.empty(steps) for name in ("features+jacobian", "depth update", "margin δ", "control law", "whole step")}
     n_log = len(log.t)
     prev = None
     clock = time.perf_counter
@@ -48,16 +49,15 @@ def time_control_step(experiment: str = "paper-sim2", steps: int = 5000) -> dict
         eps = estimator.update(obs)
         J = lin.jacobian(eps)
         t2 = clock()
-        f_next = sc.zoom.next_focal_length(f, cam.border_distance(p), sc.dt, cam.f_range)
-        f_rate = (f_next - f) / sc.dt
+        delta = cam.border_distance(p)
         t3 = clock()
-        qdot = sc.law.command(s_tilde, J, J_cam, lin.s_f, f_rate)
-        twist = J_cam @ qdot
-        prev = (lin.s, lin.regressor(twist[:3]), lin.J_R @ twist[3:] + lin.s_f * f_rate)
+        cmd = sc.controller.command(StepInput(s_tilde, J, lin.s_f, lin.pixel_jacobian(eps), p, lin.d, J_cam, None, f, delta, sc.dt))
+        twist = J_cam @ cmd.qdot
+        prev = (lin.s, lin.regressor(twist[:3]), lin.J_R @ twist[3:] + lin.s_f * cmd.f_rate)
         t4 = clock()
         parts["features+jacobian"][i] = t1 - t0
         parts["depth update"][i] = t2 - t1
-        parts["zoom rule"][i] = t3 - t2
+        parts["margin δ"][i] = t3 - t2
         parts["control law"][i] = t4 - t3
         parts["whole step"][i] = t4 - t0
     return parts

@@ -22,65 +22,23 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 from .camera import ZoomCamera
-from .control import PseudoInverseLaw
+from .arm import ArmPlant
+from .control import (DampingTask, FeatureTask, JointLimits, LensLimits, PseudoInverseController, QPController,
+                      VisibilityBarrier, ZoomTask, check_solvers)
+from .plant import FreeCameraPlant
+from .robot import Robot, load_robot, solve_ik
 from .depth import ESTIMATOR_NAMES, make_estimator
 from .errors import ConfigError, DepthInitializationError, GeometryError
+from .schema import REQUIRED, boolean, choice, integer, number, string, string_list, validate, vector
 from .geometry import points_in_frame, pose, rotation_from_rotvec
 from .simulation import Scenario, Tolerances
 from .spaces import SPACE_NAMES, make_space
-from .zoom import ZOOM_NAMES, make_zoom
+from .zoom import ZOOM_NAMES, ZoomRule, make_zoom
+
+CONTROLLER_NAMES = ("pseudo-inverse", "qp")
 
 
-# ---------------------------------------------------------------- value checks: (value, where) -> value
-def _number(positive: bool = False, non_negative: bool = False) -> Callable[[Any, str], float]:
-    def check(value: Any, where: str) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{where} must be a number (got {value!r})")
-        if positive and not value > 0:
-            raise ConfigError(f"{where} must be positive (got {value!r})")
-        if non_negative and value < 0:
-            raise ConfigError(f"{where} must be non-negative (got {value!r})")
-        return float(value)
-    return check
-
-
-def _integer(allowed: tuple[int, ...] | None = None) -> Callable[[Any, str], int]:
-    def check(value: Any, where: str) -> int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{where} must be an integer (got {value!r})")
-        if allowed is not None and value not in allowed:
-            raise ConfigError(f"{where} must be one of {', '.join(map(str, allowed))} (got {value!r})")
-        return value
-    return check
-
-
-def _choice(allowed: tuple[str, ...]) -> Callable[[Any, str], str]:
-    def check(value: Any, where: str) -> str:
-        if value not in allowed:
-            raise ConfigError(f"{where} = {value!r} is not allowed; allowed: {', '.join(allowed)}")
-        return value
-    return check
-
-
-def _string(value: Any, where: str) -> str:
-    if not isinstance(value, str):
-        raise ConfigError(f"{where} must be a string (got {value!r})")
-    return value
-
-
-def _vector(length: int | None, positive: bool = False) -> Callable[[Any, str], np.ndarray]:
-    def check(value: Any, where: str) -> np.ndarray:
-        ok = isinstance(value, list) and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)
-        if not ok or (length is not None and len(value) != length):
-            size = f"{length} numbers" if length else "a list of numbers"
-            raise ConfigError(f"{where} must be {size} (got {value!r})")
-        array = np.array(value, dtype=float)
-        if positive and np.any(array <= 0):
-            raise ConfigError(f"{where} must be positive (got {value!r})")
-        return array
-    return check
-
-
+# ---------------------------------------------------------------- experiment-specific value checks
 def _points(value: Any, where: str) -> np.ndarray:
     ok = isinstance(value, list) and len(value) >= 3 and all(
         isinstance(row, list) and len(row) == 3 and all(isinstance(x, (int, float)) for x in row) for row in value)
@@ -93,7 +51,7 @@ def _initial_depths(value: Any, where: str) -> str | np.ndarray:
     if value == "start":
         return value
     if isinstance(value, list):
-        return _vector(None, positive=True)(value, where)
+        return vector(None, positive=True)(value, where)
     raise ConfigError(f"{where} must be \"start\" (the true depths at the start pose) or a list of depths (m)")
 
 
@@ -104,38 +62,49 @@ def _references(value: Any, where: str) -> tuple[int, int, int]:
 
 
 # ---------------------------------------------------------------- the schema: section -> key -> (check, default)
-_REQUIRED = object()
 SCHEMA: dict[str, dict[str, tuple[Callable[[Any, str], Any], Any]]] = {
-    "": {"description": (_string, ""), "extends": (_string, None), "group": (_string, "")},
-    "scene": {"points": (_points, _REQUIRED)},
+    "": {"description": (string, ""), "extends": (string, None), "group": (string, ""),
+         "compare": (string_list, [])},
+    "scene": {"points": (_points, REQUIRED)},
     "camera": {
-        "ku": (_number(positive=True), 20000.0), "kv": (_number(positive=True), 20000.0),
-        "u0": (_number(), 256.0), "v0": (_number(), 256.0), "theta_deg": (_number(positive=True), 90.0),
-        "image_size": (_vector(2, positive=True), np.array([512.0, 512.0])),
-        "f_range_mm": (_vector(2, positive=True), np.array([5.0, 50.0])),
+        "ku": (number(positive=True), 20000.0), "kv": (number(positive=True), 20000.0),
+        "u0": (number(), 256.0), "v0": (number(), 256.0), "theta_deg": (number(positive=True), 90.0),
+        "image_size": (vector(2, positive=True), np.array([512.0, 512.0])),
+        "f_range_mm": (vector(2, positive=True), np.array([5.0, 50.0])),
+        "f_rate_max_mm_s": (number(positive=True), 10.0),
     },
-    "goal": {"rotvec": (_vector(3), np.zeros(3)), "translation": (_vector(3), None),
-             "goal_position_in_camera": (_vector(3), None), "f_mm": (_number(positive=True), _REQUIRED)},
-    "start": {"rotvec": (_vector(3), np.zeros(3)), "translation": (_vector(3), None),
-              "goal_position_in_camera": (_vector(3), None), "f_mm": (_number(positive=True), _REQUIRED)},
-    "features": {"space": (_choice(SPACE_NAMES), "three-point-angle"), "references": (_references, (0, 1, 2)),
-                 "max_condition": (_number(positive=True), 100.0), "angle_weight": (_number(positive=True), 1.0)},
-    "depth": {"estimator": (_choice(ESTIMATOR_NAMES), "adaptive"), "initial": (_initial_depths, "start"),
-              "initial_scale": (_number(positive=True), 1.0), "initial_error": (_number(non_negative=True), 0.0),
-              "seed": (_integer(), 0),
-              "gamma1": (_number(non_negative=True), 1.0), "gamma2": (_number(non_negative=True), 1e3),
-              "depth_range": (_vector(2, positive=True), np.array([0.1, 10.0]))},
-    "zoom": {"policy": (_choice(ZOOM_NAMES), "rule"), "delta_min": (_number(), 40.0),
-             "delta_max": (_number(), 100.0), "rho_out": (_number(non_negative=True), 0.5),
-             "rho_in": (_number(non_negative=True), 0.1)},
-    "controller": {"law": (_choice(("pseudo-inverse",)), "pseudo-inverse"), "gain": (_number(positive=True), 0.3)},
-    "plant": {"type": (_choice(("free-camera",)), "free-camera"), "dofs": (_integer((4, 6)), 4)},
-    "run": {"dt": (_number(positive=True), 0.01), "t_max": (_number(positive=True), 60.0),
-            "report_time": (_number(non_negative=True), 22.0), "tol_features": (_number(positive=True), 1e-6),
-            "tol_translation": (_number(positive=True), 1e-4), "tol_rotation": (_number(positive=True), 1e-4),
-            "stall_window": (_number(positive=True), 5.0)},
-    "paper": {"label": (_string, ""), "error_mm": (_vector(3), None), "final_f_mm": (_number(), None),
-              "matlab_time_s": (_number(), None)},
+    "goal": {"rotvec": (vector(3), np.zeros(3)), "translation": (vector(3), None),
+             "goal_position_in_camera": (vector(3), None), "q": (vector(None), None),
+             "f_mm": (number(positive=True), REQUIRED)},
+    "start": {"rotvec": (vector(3), np.zeros(3)), "translation": (vector(3), None),
+              "goal_position_in_camera": (vector(3), None), "q": (vector(None), None),
+              "f_mm": (number(positive=True), REQUIRED)},
+    "features": {"space": (choice(SPACE_NAMES), "three-point-angle"), "references": (_references, (0, 1, 2)),
+                 "max_condition": (number(positive=True), 100.0), "angle_weight": (number(positive=True), 1.0)},
+    "depth": {"estimator": (choice(ESTIMATOR_NAMES), "adaptive"), "initial": (_initial_depths, "start"),
+              "initial_scale": (number(positive=True), 1.0), "initial_error": (number(non_negative=True), 0.0),
+              "seed": (integer(), 0),
+              "gamma1": (number(non_negative=True), 1.0), "gamma2": (number(non_negative=True), 1e3),
+              "depth_range": (vector(2, positive=True), np.array([0.1, 10.0]))},
+    "zoom": {"policy": (choice(ZOOM_NAMES), "rule"), "delta_min": (number(), 40.0),
+             "delta_max": (number(), 100.0), "rho_out": (number(non_negative=True), 0.5),
+             "rho_in": (number(non_negative=True), 0.1)},
+    "controller": {"law": (choice(CONTROLLER_NAMES), "pseudo-inverse"), "gain": (number(positive=True), 0.3),
+                   "feature_weight": (number(positive=True), 1.0),
+                   "zoom_reference": (choice(("rule", "resolution")), "rule"),
+                   "zoom_weight": (number(non_negative=True), 1e-2), "damping": (number(positive=True), 1e-4),
+                   "damping_zoom": (number(positive=True), 1e-4), "visibility": (boolean, True),
+                   "visibility_alpha": (number(positive=True), 5.0), "slack_penalty": (number(positive=True), 1e4),
+                   "joint_limits": (boolean, True), "joint_limit_gain": (number(positive=True), 0.5),
+                   "solver": (string, "daqp"), "fallback_solver": (string, "osqp")},
+    "plant": {"type": (choice(("free-camera", "arm")), "free-camera"), "dofs": (integer((4, 6)), 4),
+              "robot": (string, None)},
+    "run": {"dt": (number(positive=True), 0.01), "t_max": (number(positive=True), 60.0),
+            "report_time": (number(non_negative=True), 22.0), "tol_features": (number(positive=True), 1e-6),
+            "tol_translation": (number(positive=True), 1e-4), "tol_rotation": (number(positive=True), 1e-4),
+            "stall_window": (number(positive=True), 5.0)},
+    "paper": {"label": (string, ""), "error_mm": (vector(3), None), "final_f_mm": (number(), None),
+              "matlab_time_s": (number(), None)},
 }
 
 
@@ -189,38 +158,6 @@ def _read(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, Any]:
     return merged
 
 
-def _validate(data: dict[str, Any], path: Path) -> dict[str, dict[str, Any]]:
-    """Check every key against :data:`SCHEMA`; return section -> key -> value with defaults filled in."""
-    sections = [k for k, v in data.items() if isinstance(v, dict)]
-    top = {k: v for k, v in data.items() if not isinstance(v, dict)}
-    out: dict[str, dict[str, Any]] = {}
-    for section in [""] + sections:
-        if section not in SCHEMA:
-            raise ConfigError(f"{path}: unknown section [{section}]; allowed: {', '.join(s for s in SCHEMA if s)}")
-        given = top if section == "" else data[section]
-        schema = SCHEMA[section]
-        for key in given:
-            if key not in schema:
-                name = f"{section}.{key}" if section else key
-                raise ConfigError(f"{path}: unknown key '{name}'; allowed in [{section or 'top level'}]: {', '.join(schema)}")
-        values = {}
-        for key, (check, default) in schema.items():
-            name = f"{section}.{key}" if section else key
-            if key in given:
-                values[key] = check(given[key], f"{path}: {name}")
-            elif default is _REQUIRED:
-                raise ConfigError(f"{path}: missing key '{name}'")
-            else:
-                values[key] = default
-        out[section] = values
-    for section, schema in SCHEMA.items():
-        if section not in out:
-            if any(default is _REQUIRED for _, default in schema.values()):
-                raise ConfigError(f"{path}: missing section [{section}]")
-            out[section] = {key: default for key, (_, default) in schema.items()}
-    return out
-
-
 # ---------------------------------------------------------------- building the scenario
 @dataclass
 class Experiment:
@@ -229,6 +166,8 @@ class Experiment:
     scenario: Scenario
     group: str
     paper: dict[str, Any] | None  #: the paper's reported figures, if this is one of its simulations
+    compare: list[str]  #: other controllers to run side by side
+    robot: Robot | None = None
 
 
 def _pose(section: dict[str, Any], where: str) -> np.ndarray:
@@ -239,18 +178,97 @@ def _pose(section: dict[str, Any], where: str) -> np.ndarray:
     return pose(R, t if t is not None else -R @ d)
 
 
-def load_experiment(name_or_path: str) -> Experiment:
-    """Read, validate and build an experiment; every bad input raises a :class:`ZoomvsError`."""
+def _camera(cfg: dict, raw: dict, robot: Robot | None, path: Path) -> tuple[ZoomCamera, float]:
+    """The zoom camera and its zoom-rate limit (m/s): the experiment's [camera], or for an arm the
+    robot's camera with the keys the experiment's [camera] gives overriding it."""
+    cam = cfg["camera"]
+    given = raw.get("camera", {})
+    if robot is not None:
+        base = robot.camera
+        values = {"ku": base.ku, "kv": base.kv, "u0": base.u0, "v0": base.v0, "theta": base.theta,
+                  "width": base.width, "height": base.height, "f_range": base.f_range}
+        rate = cam["f_rate_max_mm_s"] * 1e-3 if "f_rate_max_mm_s" in given else robot.f_rate_max
+    else:
+        values, rate = {}, cam["f_rate_max_mm_s"] * 1e-3
+    overrides = {"ku": cam["ku"], "kv": cam["kv"], "u0": cam["u0"], "v0": cam["v0"],
+                 "theta": np.deg2rad(cam["theta_deg"]), "width": cam["image_size"][0],
+                 "height": cam["image_size"][1], "f_range": tuple(cam["f_range_mm"] * 1e-3)}
+    keys = {"ku": "ku", "kv": "kv", "u0": "u0", "v0": "v0", "theta": "theta_deg", "width": "image_size",
+            "height": "image_size", "f_range": "f_range_mm"}
+    for name, value in overrides.items():
+        if robot is None or keys[name] in given:
+            values[name] = value
+    try:
+        return ZoomCamera(**values), rate
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+
+
+def _plant(cfg: dict, camera: ZoomCamera, robot: Robot | None, f_start: float, path: Path):
+    """(points_W, X_start, X_goal, make_plant). Free camera: [scene] points are world coordinates. Arm:
+    they are given in the desired camera frame C*, which is the camera frame at [goal] q."""
+    points = cfg["scene"]["points"]
+    if robot is None:
+        for section in ("goal", "start"):
+            if cfg[section]["q"] is not None:
+                raise ConfigError(f"{path}: {section}.q is for arm plants; a free camera takes a pose")
+        X_start, X_goal = _pose(cfg["start"], f"{path}: [start]"), _pose(cfg["goal"], f"{path}: [goal]")
+        dofs = cfg["plant"]["dofs"]
+        return points, X_start, X_goal, lambda: FreeCameraPlant(X_start, f_start, dofs)
+    if cfg["goal"]["q"] is None:
+        raise ConfigError(f"{path}: goal.q (the joint configuration where the desired image is taken) is required for an arm")
+    q_goal = robot.check_configuration(cfg["goal"]["q"], f"{path}: goal.q")
+    X_goal = robot.camera_pose(q_goal)
+    points_W = points @ X_goal[:3, :3].T + X_goal[:3, 3]
+    if cfg["start"]["q"] is not None:
+        q_start = robot.check_configuration(cfg["start"]["q"], f"{path}: start.q")
+    else:
+        X_target = X_goal @ _pose(cfg["start"], f"{path}: [start]")
+        q_start, residual = solve_ik(robot, X_target, q_goal)
+        if residual > 1e-6:
+            raise ConfigError(f"{path}: [start]: the start camera pose is not reachable by {robot.name} within its "
+                              f"joint limits (inverse-kinematics residual {residual:.3g}); give start.q instead")
+    X_start = robot.camera_pose(q_start)
+    return points_W, X_start, X_goal, lambda: ArmPlant(robot, q_start, f_start)
+
+
+def _controller(cfg: dict, law: str, camera: ZoomCamera, f_rate_max: float, zoom, robot: Robot | None, path: Path):
+    ctl = cfg["controller"]
+    if law == "pseudo-inverse":
+        return PseudoInverseController(ctl["gain"], zoom, camera.f_range)
+    solvers = tuple(s for s in (ctl["solver"], ctl["fallback_solver"]) if s)
+    check_solvers(solvers, f"{path}: controller.solver")
+    tasks = [FeatureTask(ctl["gain"], ctl["feature_weight"]), DampingTask(ctl["damping"], ctl["damping_zoom"])]
+    if isinstance(zoom, ZoomRule):
+        tasks.append(ZoomTask(zoom, ctl["zoom_reference"], ctl["zoom_weight"]))
+    rate = f_rate_max if isinstance(zoom, ZoomRule) else 0.0  # a fixed zoom policy pins ζ = 0
+    visibility = None
+    if ctl["visibility"]:
+        visibility = VisibilityBarrier(getattr(zoom, "delta_min", 40.0), camera.width, camera.height,
+                                       ctl["visibility_alpha"], ctl["slack_penalty"])
+    limits = None
+    if ctl["joint_limits"] and robot is not None:
+        limits = JointLimits(robot.q_min, robot.q_max, robot.v_max, ctl["joint_limit_gain"])
+    return QPController(tasks=tasks, lens=LensLimits(*camera.f_range, rate), visibility=visibility,
+                        joint_limits=limits, solvers=solvers)
+
+
+def load_experiment(name_or_path: str, controller: str | None = None) -> Experiment:
+    """Read, validate and build an experiment; every bad input raises a :class:`ZoomvsError`.
+    ``controller`` replaces the file's controller law (to run a comparison)."""
     path = experiment_path(name_or_path)
-    cfg = _validate(_read(path), path)
-    cam_cfg, run = cfg["camera"], cfg["run"]
-    camera = ZoomCamera(ku=cam_cfg["ku"], kv=cam_cfg["kv"], u0=cam_cfg["u0"], v0=cam_cfg["v0"],
-                        theta=np.deg2rad(cam_cfg["theta_deg"]), width=cam_cfg["image_size"][0],
-                        height=cam_cfg["image_size"][1], f_range=tuple(cam_cfg["f_range_mm"] * 1e-3))
+    raw = _read(path)
+    cfg = validate(raw, path, SCHEMA)
+    run, plant_cfg = cfg["run"], cfg["plant"]
+    robot = None
+    if plant_cfg["type"] == "arm":
+        if not plant_cfg["robot"]:
+            raise ConfigError(f"{path}: plant.robot is required for an arm plant")
+        robot = load_robot(plant_cfg["robot"])
+    camera, f_rate_max = _camera(cfg, raw, robot, path)
     f_start = camera.check_focal_length(cfg["start"]["f_mm"] * 1e-3, f"{path}: start.f_mm")
     f_goal = camera.check_focal_length(cfg["goal"]["f_mm"] * 1e-3, f"{path}: goal.f_mm")
-    X_start, X_goal = _pose(cfg["start"], f"{path}: [start]"), _pose(cfg["goal"], f"{path}: [goal]")
-    points = cfg["scene"]["points"]
+    points, X_start, X_goal, make_plant = _plant(cfg, camera, robot, f_start, path)
 
     feat = cfg["features"]
     options = {"max_condition": feat["max_condition"], "angle_weight": feat["angle_weight"]} \
@@ -284,18 +302,23 @@ def load_experiment(name_or_path: str) -> Experiment:
         zoom = make_zoom(zoom_cfg["policy"], **zoom_options)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
+    law = controller or cfg["controller"]["law"]
+    if law not in CONTROLLER_NAMES:
+        raise ConfigError(f"unknown controller {law!r}; allowed: {', '.join(CONTROLLER_NAMES)}")
+    for other in cfg[""]["compare"]:
+        if other not in CONTROLLER_NAMES:
+            raise ConfigError(f"{path}: compare: unknown controller {other!r}; allowed: {', '.join(CONTROLLER_NAMES)}")
 
-    name = path.stem
     scenario = Scenario(
-        name=name, points_W=points, camera=camera, space=space,
-        law=PseudoInverseLaw(cfg["controller"]["gain"]),
-        make_estimator=lambda: make_estimator(depth["estimator"], eps0, **est_options),
+        name=path.stem, points_W=points, camera=camera, space=space,
+        controller=_controller(cfg, law, camera, f_rate_max, zoom, robot, path),
+        make_estimator=lambda: make_estimator(depth["estimator"], eps0, **est_options), make_plant=make_plant,
         zoom=zoom, X_start=X_start, f_start=f_start, X_goal=X_goal, f_goal=f_goal,
-        dofs=cfg["plant"]["dofs"], dt=run["dt"], t_max=run["t_max"], report_time=run["report_time"],
+        dt=run["dt"], t_max=run["t_max"], report_time=run["report_time"],
         tolerances=Tolerances(run["tol_features"], run["tol_translation"], run["tol_rotation"], run["stall_window"]),
         description=cfg[""]["description"], settings=cfg)
     paper = cfg["paper"] if cfg["paper"]["label"] else None
-    return Experiment(name, path, scenario, cfg[""]["group"], paper)
+    return Experiment(path.stem, path, scenario, cfg[""]["group"], paper, cfg[""]["compare"], robot)
 
 
 def _initial_inverse_depths(depth: dict[str, Any], points: np.ndarray, X_start: np.ndarray, path: Path) -> np.ndarray:

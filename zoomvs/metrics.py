@@ -28,8 +28,17 @@ def summarize(run: Run) -> dict:
     delta_min = getattr(sc.zoom, "delta_min", None)
     k_report = int(round(sc.report_time / sc.dt))
     depth_err = np.abs(1.0 / log.eps_hat[-1] - 1.0 / log.eps_true[-1]) * 1e3
+    robot = getattr(sc.make_plant(), "robot", None)
+    joints = None
+    if robot is not None:
+        margin = np.minimum(log.q - robot.q_min, robot.q_max - log.q)  # (k, nq), < 0: outside the limits
+        joints = {"min_margin_rad": float(margin.min()), "closest_joint": robot.model.names[int(np.argmin(margin.min(axis=0))) + 1],
+                  "steps_outside_limits": int((margin < 0).any(axis=1).sum()),
+                  "max_speed_ratio": float(np.max(np.abs(log.qdot) / robot.v_max))}
+    slack_steps = log.slack > 1e-9
     return {
         "name": sc.name,
+        "controller": sc.controller.name,
         "space": sc.space.name,
         "estimator": run.scenario.make_estimator().name,
         "zoom": sc.zoom.name,
@@ -46,7 +55,13 @@ def summarize(run: Run) -> dict:
         "min_delta_px": float(log.delta.min()),
         "time_outside_image_s": float(outside.any(axis=1).sum() * sc.dt),
         "points_outside_at_start": int(outside[0].sum()),
-        "time_inside_margin_s": float((log.delta < delta_min).sum() * sc.dt) if delta_min is not None else None,
+        "time_outside_margin_s": float((log.delta < delta_min).sum() * sc.dt) if delta_min is not None else None,
+        "first_step_inside_margin": int(np.argmax(log.delta >= delta_min)) if delta_min is not None and (log.delta >= delta_min).any() else None,
+        "joints": joints,
+        "slack_max": float(log.slack.max()),
+        "slack_time_s": float(slack_steps.sum() * sc.dt),
+        "solver_failures": int(log.solver_failures.sum()),
+        "qp_solve_time_median_us": float(np.median(log.solve_time) * 1e6) if log.solve_time.any() else None,
         "final_depth_error_max_mm": float(depth_err.max()),
         "initial_depth_error_max_mm": float(np.abs(1.0 / log.eps_hat[0] - 1.0 / log.eps_true[0]).max() * 1e3),
     }

@@ -135,16 +135,23 @@ def summary_lines(summary: dict[str, Any], paper: dict[str, Any] | None) -> list
     """The run summary as text lines (printed by the CLI, embedded in the report)."""
     fin, rep = summary["final"], summary["at_report_time"]
     lines = [
-        f"experiment      {summary['name']}  ({summary['space']} space, {summary['estimator']} depth, zoom {summary['zoom']}, dt {summary['dt']:g} s)",
+        f"experiment      {summary['name']}  ({summary['controller']} controller, {summary['space']} space, {summary['estimator']} depth, zoom {summary['zoom']}, dt {summary['dt']:g} s)",
         f"outcome         {summary['outcome']}{' (success)' if summary['success'] else ' (FAILURE)'}: {summary['message']}",
         f"steps / time    {summary['steps']} steps, {summary['time_s']:.2f} s simulated, {summary['wall_time_s']:.3f} s wall",
         f"final error     |x| {fin['err_x_mm']:.4g} mm  |y| {fin['err_y_mm']:.4g} mm  |z| {fin['err_z_mm']:.4g} mm  "
         f"yaw {fin['yaw_rad']:.3g} rad  tilt {fin['tilt_rad']:.3g} rad",
         f"final zoom      f = {fin['f_mm']:.2f} mm",
         f"visibility      min δ = {summary['min_delta_px']:.1f} px; points outside the image for {summary['time_outside_image_s']:.2f} s "
-        f"({summary['points_outside_at_start']} outside at the start); δ < δ_min for {_fmt(summary['time_inside_margin_s'])} s",
+        f"({summary['points_outside_at_start']} outside at the start); δ < δ_min for {_fmt(summary['time_outside_margin_s'])} s",
         f"depth estimate  max |Ẑ − Z| = {summary['final_depth_error_max_mm']:.3g} mm at the end ({summary['initial_depth_error_max_mm']:.3g} mm at the start)",
     ]
+    if summary["joints"] is not None:
+        j = summary["joints"]
+        lines.append(f"joint limits    smallest margin {j['min_margin_rad']:.4g} rad ({j['closest_joint']}); "
+                     f"{j['steps_outside_limits']} steps outside the limits; peak |q̇|/q̇_max = {j['max_speed_ratio']:.2f}")
+    if summary["controller"] == "qp":
+        lines.append(f"QP              slack used for {summary['slack_time_s']:.2f} s (max σ = {summary['slack_max']:.3g}); "
+                     f"{summary['solver_failures']} solver failures; solve time median {summary['qp_solve_time_median_us']:.0f} µs")
     if rep is not None:
         lines.append(f"at t = {summary['report_time_s']:g} s     |x| {rep['err_x_mm']:.4g} mm  |y| {rep['err_y_mm']:.4g} mm  "
                      f"|z| {rep['err_z_mm']:.4g} mm  yaw {rep['yaw_rad']:.3g} rad  f = {rep['f_mm']:.2f} mm  ‖s̃‖ = {rep['error_norm']:.3g}")

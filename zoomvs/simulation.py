@@ -14,10 +14,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .camera import ZoomCamera
+from .control import QPError, StepInput
 from .depth import DepthEstimator, DepthObservation
 from .errors import GeometryError
 from .geometry import points_in_frame, pose_error
-from .plant import FreeCameraPlant
 from .spaces import FeatureSpace, linearize
 from .zoom import FixedZoom, ZoomRule
 
@@ -28,6 +28,7 @@ OUTCOMES = {
     "stall": "‖s̃‖ stopped decreasing while still large (a false equilibrium of the servo)",
     "timeout": "the time limit was reached before ‖s̃‖ reached its tolerance",
     "behind-camera": "a target point went behind the camera",
+    "solver-failure": "no QP solver returned a valid command",
 }
 
 
@@ -41,20 +42,21 @@ class Tolerances:
 
 @dataclass
 class Scenario:
-    """Everything one run needs. ``make_estimator`` builds a fresh depth estimator per run."""
+    """Everything one run needs. ``make_estimator`` and ``make_plant`` build fresh objects per run; the
+    plant has X_WC, f, camera_jacobian() and step(q̇, f_next, dt) (and q for an arm)."""
 
     name: str
     points_W: np.ndarray
     camera: ZoomCamera
     space: FeatureSpace
-    law: object  # has .command(s_tilde, J_s, J_cam, s_f, f_rate) and .name
-    make_estimator: object  # () -> DepthEstimator
-    zoom: ZoomRule | FixedZoom
+    controller: object  #: has command(StepInput) -> Command and a name
+    make_estimator: object  #: () -> DepthEstimator
+    make_plant: object  #: () -> plant
+    zoom: ZoomRule | FixedZoom  #: the visibility margins (δ_min, δ_max) and the paper's rule
     X_start: np.ndarray
     f_start: float
     X_goal: np.ndarray
     f_goal: float
-    dofs: int = 4
     dt: float = 0.01
     t_max: float = 60.0
     tolerances: Tolerances = field(default_factory=Tolerances)
@@ -81,12 +83,20 @@ class RunLog:
     twist: np.ndarray  #: (k, 6) commanded camera twist (v, ω)
     delta: np.ndarray  #: (k,) δ in px
     gradient: np.ndarray  #: (k,) ‖Ĵᵀ s̃‖
+    q: np.ndarray  #: (k, nq) joint positions (nq = 0 for a free camera)
+    qdot: np.ndarray  #: (k, nv) commanded velocities
+    slack: np.ndarray  #: (k,) visibility slack σ of the QP (0 for other controllers)
+    solve_time: np.ndarray  #: (k,) QP solve time (s)
+    active_rows: np.ndarray  #: (k,) active visibility rows
+    limits_active: np.ndarray  #: (k,) active joint/lens bounds
+    solver_failures: np.ndarray  #: (k,) solvers that failed before one answered
 
     @classmethod
-    def allocate(cls, steps: int, n: int, m: int) -> "RunLog":
+    def allocate(cls, steps: int, n: int, m: int, nq: int, nv: int) -> "RunLog":
         z = np.zeros
         return cls(z(steps), z((steps, 4, 4)), z(steps), z(steps), z((steps, n, 2)), z((steps, m)),
-                   z((steps, n)), z((steps, n)), z((steps, 6)), z(steps), z(steps))
+                   z((steps, n)), z((steps, n)), z((steps, 6)), z(steps), z(steps), z((steps, nq)),
+                   z((steps, nv)), z(steps), z(steps), z(steps), z(steps), z(steps))
 
     def trimmed(self, k: int) -> "RunLog":
         return RunLog(**{name: value[:k] for name, value in vars(self).items()})
@@ -116,26 +126,28 @@ def simulate(sc: Scenario) -> Run:
     p_star = sc.desired_image()
     space.validate(p_star, "desired")
     s_star = space.features(p_star)
-    plant = FreeCameraPlant(sc.X_start, sc.f_start, sc.dofs)
+    plant = sc.make_plant()
     estimator: DepthEstimator = sc.make_estimator()
-    J_cam = plant.camera_jacobian()
+    q = getattr(plant, "q", None)
     dt, n = sc.dt, len(sc.points_W)
     steps = int(round(sc.t_max / dt)) + 1
-    log = RunLog.allocate(steps, n, len(s_star))
+    log = RunLog.allocate(steps, n, len(s_star), 0 if q is None else len(q), plant.nv)
     best = np.empty(steps)  # best ‖s̃‖ so far, for the stall test
     window = max(1, int(round(tol.stall_window / dt)))
     outcome, message, prev = "timeout", f"time limit {sc.t_max:g} s reached", None
+    f_min, f_max = cam.f_range
     start = time.perf_counter()
     k = 0
     for k in range(steps):
+        f = plant.f
         P_C = points_in_frame(plant.X_WC, sc.points_W)
-        K = cam.intrinsics(plant.f)
+        K = cam.intrinsics(f)
         try:
-            p = cam.project(P_C, plant.f, K)
+            p = cam.project(P_C, f, K)
         except GeometryError as exc:
             outcome, message = "behind-camera", f"t = {k * dt:.2f} s: {exc}"
             break
-        lin = linearize(space, p, K, plant.f)
+        lin = linearize(space, p, K, f)
         s_tilde = space.error(lin.s, s_star)
         eps_true = 1.0 / P_C[:, 2]
         if prev is None:
@@ -144,18 +156,27 @@ def simulate(sc: Scenario) -> Run:
             s_prev, W_prev, known_prev = prev
             obs = DepthObservation(s_tilde, eps_true, space.error(lin.s, s_prev) / dt, W_prev, known_prev, dt)
         eps_hat = estimator.update(obs)
-        J = lin.jacobian(eps_hat)
+        J_p = lin.pixel_jacobian(eps_hat)
+        J = lin.ds_dp @ J_p
+        J_cam = plant.camera_jacobian()
         delta = cam.border_distance(p)
-        f_next = sc.zoom.next_focal_length(plant.f, delta, dt, cam.f_range)
-        f_rate = (f_next - plant.f) / dt
-        qdot = sc.law.command(s_tilde, J, J_cam, lin.s_f, f_rate)
-        twist = J_cam @ qdot
+        q = getattr(plant, "q", None)
+        try:
+            cmd = sc.controller.command(StepInput(s_tilde, J, lin.s_f, J_p, p, lin.d, J_cam, q, f, delta, dt))
+        except QPError as exc:
+            outcome, message = "solver-failure", f"t = {k * dt:.2f} s: {exc}"
+            break
+        twist = J_cam @ cmd.qdot
 
         err = math.sqrt(s_tilde @ s_tilde)
-        log.t[k], log.X_WC[k], log.f[k], log.f_rate[k] = k * dt, plant.X_WC, plant.f, f_rate
-        log.p[k], log.s_tilde[k], log.eps_hat[k], log.eps_true[k] = p[:, :2], s_tilde, eps_hat, eps_true
         gradient = J.T @ s_tilde
+        log.t[k], log.X_WC[k], log.f[k], log.f_rate[k] = k * dt, plant.X_WC, f, cmd.f_rate
+        log.p[k], log.s_tilde[k], log.eps_hat[k], log.eps_true[k] = p[:, :2], s_tilde, eps_hat, eps_true
         log.twist[k], log.delta[k], log.gradient[k] = twist, delta, math.sqrt(gradient @ gradient)
+        if q is not None:
+            log.q[k] = q
+        log.qdot[k], log.slack[k], log.solve_time[k] = cmd.qdot, cmd.slack, cmd.solve_time
+        log.active_rows[k], log.limits_active[k], log.solver_failures[k] = cmd.active_rows, cmd.limits_active, cmd.solver_failures
         best[k] = err if k == 0 else min(err, best[k - 1])
         if err < tol.features:
             outcome, message = _judge_pose(plant.X_WC, sc.X_goal, tol, k * dt)
@@ -165,10 +186,10 @@ def simulate(sc: Scenario) -> Run:
             message = (f"t = {k * dt:.2f} s: ‖s̃‖ = {err:.3g} has not improved by 1 % in {tol.stall_window:g} s "
                        f"(‖Ĵᵀs̃‖ = {log.gradient[k]:.3g})")
             break
-        prev = (lin.s, lin.regressor(twist[:3]), lin.J_R @ twist[3:] + lin.s_f * f_rate)
-        plant.step(qdot, f_next, dt)
+        prev = (lin.s, lin.regressor(twist[:3]), lin.J_R @ twist[3:] + lin.s_f * cmd.f_rate)
+        plant.step(cmd.qdot, min(max(f + cmd.f_rate * dt, f_min), f_max), dt)
     wall = time.perf_counter() - start
-    last = k + 1 if outcome != "behind-camera" else k
+    last = k if outcome in ("behind-camera", "solver-failure") else k + 1
     return Run(sc, log.trimmed(last), p_star[:, :2], outcome, message, wall)
 
 

@@ -51,15 +51,21 @@ class Linearization:
     s: np.ndarray  #: features (m,)
     ds_dp: np.ndarray  #: D = ∂s/∂p (m, 2n)
     T: np.ndarray  #: (2n, 3): rows 2i, 2i+1 are K L_t(m_i) at unit inverse depth, [−A | d_i]
-    J_R: np.ndarray  #: rotational part (m, 3)
-    s_f: np.ndarray  #: ∂s/∂f (m,)
+    KL_R: np.ndarray  #: (2n, 3): rows 2i, 2i+1 are K L_R(m_i)
+    d: np.ndarray  #: (2n,) p − c = ∂p/∂ln f
+    J_R: np.ndarray  #: rotational part D · KL_R (m, 3)
+    s_f: np.ndarray  #: ∂s/∂f = D d / f (m,)
+
+    def pixel_jacobian(self, eps: np.ndarray) -> np.ndarray:
+        """Stacked pixel Jacobians J_i = K L(m_i, ε_i) (2n×6): ṗ = J_p v_c (+ zoom)."""
+        J_p = np.empty((len(self.T), 6))
+        J_p[:, :3] = self.T * np.repeat(eps, 2)[:, None]
+        J_p[:, 3:] = self.KL_R
+        return J_p
 
     def jacobian(self, eps: np.ndarray) -> np.ndarray:
-        """Ĵ(ε) (m×6), twist order (v, ω)."""
-        J = np.empty((len(self.s), 6))
-        J[:, :3] = (self.ds_dp * np.repeat(eps, 2)) @ self.T
-        J[:, 3:] = self.J_R
-        return J
+        """Ĵ(ε) = D J_p(ε) (m×6), twist order (v, ω)."""
+        return self.ds_dp @ self.pixel_jacobian(eps)
 
     def regressor(self, v: np.ndarray) -> np.ndarray:
         """W(v) (m×n), column i = D_i K L_t(m_i) v: the translational feature velocity is W(v) ε."""
@@ -81,4 +87,5 @@ def linearize(space: FeatureSpace, p: np.ndarray, K: np.ndarray, f: float) -> Li
     xy = x * y
     L_R = np.array((xy, -1.0 - x * x, y, 1.0 + y * y, -xy, -x)).T.reshape(n, 2, 3)
     KL_R = (A @ L_R).reshape(2 * n, 3)
-    return Linearization(s=s, ds_dp=D, T=T.reshape(2 * n, 3), J_R=D @ KL_R, s_f=(D @ d.ravel()) / f)
+    d = d.ravel()
+    return Linearization(s=s, ds_dp=D, T=T.reshape(2 * n, 3), KL_R=KL_R, d=d, J_R=D @ KL_R, s_f=(D @ d) / f)

@@ -1,0 +1,40 @@
+"""What a controller reads each step and what it returns."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(slots=True)
+class StepInput:
+    """The state of one control step, in plain numpy (see DESIGN "data flow").
+
+    Pixel rows are ordered (u_1, v_1, u_2, v_2, …)."""
+
+    s_tilde: np.ndarray  #: s − s* (m,)
+    J_s: np.ndarray  #: Ĵ(ε̂), feature Jacobian w.r.t. the camera twist (m×6)
+    s_f: np.ndarray  #: ∂s/∂f (m,), zero in the invariant spaces
+    J_p: np.ndarray  #: pixel Jacobians at ε̂, ∂p/∂v_c (2n×6)
+    p: np.ndarray  #: pixel points (n×3)
+    dp_dlnf: np.ndarray  #: ∂p/∂ln f = p − (u0, v0) (2n,)
+    J_cam: np.ndarray  #: camera Jacobian, v_c = J_cam q̇ (6×nv)
+    q: np.ndarray | None  #: joint positions (None for a free camera)
+    f: float  #: focal length (m)
+    delta: float  #: visibility margin δ (px)
+    dt: float  #: control period (s)
+
+
+@dataclass(slots=True)
+class Command:
+    """q̇ and ḟ for the next period, with the step's diagnostics."""
+
+    qdot: np.ndarray
+    f_rate: float  #: ḟ (m/s)
+    slack: float = 0.0  #: visibility slack σ used (px/s)
+    solve_time: float = 0.0  #: s
+    active_rows: int = 0  #: visibility rows active at the solution
+    limits_active: int = 0  #: joint/lens bounds active at the solution
+    solver_failures: int = 0  #: solvers that failed before the one that answered
+    solver: str = ""

@@ -1,0 +1,71 @@
+"""The QP zoom-visibility controller: each step solves, over x = [q̇, ζ = ḟ/f, σ],
+
+    min  Σ tasks (feature tracking, zoom reference, damping) + ρ σ + ½ ρ₂ σ²
+    s.t. visibility rows (control barrier on the δ_min margin, relaxed by σ ≥ 0),
+         joint position/velocity bounds, lens-range and zoom-rate bounds.
+
+Building the problem and solving it are separate (:meth:`QPController.build`, :func:`solver.solve`), so
+a problem can be inspected, tested and benchmarked on its own.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .base import Command, StepInput
+from .constraints import JointLimits, LensLimits, VisibilityBarrier
+from .layout import Layout
+from .solver import QPProblem, solve
+
+
+@dataclass
+class QPController:
+    tasks: list  #: objects with contribute(H, c, inp, layout)
+    lens: LensLimits
+    visibility: VisibilityBarrier | None = None
+    joint_limits: JointLimits | None = None
+    solvers: tuple[str, ...] = ("daqp", "osqp")
+    name: str = "qp"
+    _layout: Layout | None = field(default=None, repr=False)
+
+    def layout(self, nv: int) -> Layout:
+        if self._layout is None or self._layout.nv != nv:
+            self._layout = Layout(nv)
+        return self._layout
+
+    def build(self, inp: StepInput) -> QPProblem:
+        lay = self.layout(inp.J_cam.shape[1])
+        H = np.zeros((lay.nx, lay.nx))
+        c = np.zeros(lay.nx)
+        for task in self.tasks:
+            task.contribute(H, c, inp, lay)
+        lb = np.full(lay.nx, -np.inf)
+        ub = np.full(lay.nx, np.inf)
+        if self.joint_limits is not None and inp.q is not None:
+            lb[lay.qdot], ub[lay.qdot] = self.joint_limits.bounds(inp.q, inp.dt)
+        lb[lay.zeta], ub[lay.zeta] = self.lens.bounds(inp.f, inp.dt)
+        lb[lay.sigma] = 0.0
+        if self.visibility is not None:
+            G, h = self.visibility.rows(inp, lay)
+            self.visibility.contribute(H, c, lay)
+        else:
+            G = h = None
+            ub[lay.sigma] = 0.0
+            H[lay.sigma, lay.sigma] += 1.0
+        return QPProblem(H, c, G, h, lb, ub)
+
+    def command(self, inp: StepInput) -> Command:
+        problem = self.build(inp)
+        x, solver, failures, elapsed = solve(problem, self.solvers)
+        lay = self._layout
+        active_rows = 0
+        if problem.G is not None:
+            active_rows = int(np.count_nonzero(problem.G @ x - problem.h > -1e-7 * (1.0 + np.abs(problem.h))))
+        box = slice(0, lay.zeta + 1)
+        at_bound = (np.abs(x[box] - problem.lb[box]) <= 1e-9 * (1.0 + np.abs(problem.lb[box]))) | \
+                   (np.abs(x[box] - problem.ub[box]) <= 1e-9 * (1.0 + np.abs(problem.ub[box])))
+        return Command(qdot=x[lay.qdot].copy(), f_rate=float(x[lay.zeta]) * inp.f, slack=float(x[lay.sigma]),
+                       solve_time=elapsed, active_rows=active_rows, limits_active=int(np.count_nonzero(at_bound)),
+                       solver_failures=failures, solver=solver)

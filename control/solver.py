@@ -1,0 +1,73 @@
+"""Solving the QP through qpsolvers with a checked answer and a fallback solver.
+
+Problem: minimise ½ xᵀ P x + qᵀ x subject to G x ≤ h and lb ≤ x ≤ ub. The returned point is verified
+(largest constraint violation, relative to 1 + |h|) and a failing or inaccurate solve falls back to the
+next solver of the list; if none answers, :class:`QPError` carries every solver's status.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import qpsolvers
+
+from ..errors import ConfigError, ZoomvsError
+
+#: solver options that make the answer accurate enough to pass the residual check
+SOLVER_OPTIONS = {"osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polish": True, "max_iter": 20000}}
+
+
+class QPError(ZoomvsError):
+    """No solver returned a point that satisfies the constraints."""
+
+
+@dataclass(slots=True)
+class QPProblem:
+    P: np.ndarray
+    q: np.ndarray
+    G: np.ndarray | None
+    h: np.ndarray | None
+    lb: np.ndarray
+    ub: np.ndarray
+
+    def violation(self, x: np.ndarray) -> float:
+        """Largest violation of G x ≤ h and the bounds, relative to 1 + |rhs|."""
+        worst = max(float(np.max((self.lb - x) / (1.0 + np.abs(self.lb)), initial=0.0)),
+                    float(np.max((x - self.ub) / (1.0 + np.abs(self.ub)), initial=0.0)))
+        if self.G is not None:
+            worst = max(worst, float(np.max((self.G @ x - self.h) / (1.0 + np.abs(self.h)), initial=0.0)))
+        return worst
+
+
+def check_solvers(names: tuple[str, ...], where: str) -> tuple[str, ...]:
+    """Raise ConfigError unless every name is an installed qpsolvers backend."""
+    missing = [n for n in names if n not in qpsolvers.available_solvers]
+    if missing:
+        raise ConfigError(f"{where}: QP solver {', '.join(map(repr, missing))} is not installed; installed: "
+                          f"{', '.join(sorted(qpsolvers.available_solvers))}")
+    return names
+
+
+def solve(problem: QPProblem, solvers: tuple[str, ...], tolerance: float = 1e-7) -> tuple[np.ndarray, str, int, float]:
+    """(x, solver used, number of solvers that failed first, solve time in s)."""
+    statuses = []
+    qp = qpsolvers.Problem(problem.P, problem.q, problem.G, problem.h, lb=problem.lb, ub=problem.ub)
+    for failures, name in enumerate(solvers):
+        start = time.perf_counter()
+        try:
+            solution = qpsolvers.solve_problem(qp, solver=name, **SOLVER_OPTIONS.get(name, {}))
+        except Exception as exc:  # a backend may raise on a numerically hard instance
+            statuses.append(f"{name}: {type(exc).__name__}: {exc}")
+            continue
+        elapsed = time.perf_counter() - start
+        if not solution.found or solution.x is None:
+            statuses.append(f"{name}: no solution found")
+            continue
+        violation = problem.violation(solution.x)
+        if violation > tolerance:
+            statuses.append(f"{name}: constraint violation {violation:.2g} > {tolerance:g}")
+            continue
+        return solution.x, name, failures, elapsed
+    raise QPError("QP not solved: " + "; ".join(statuses))

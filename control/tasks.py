@@ -1,0 +1,63 @@
+"""QP objective terms. Each adds its ½ xᵀ H x + cᵀ x to the problem in place (one concept per class, in
+the manner of pink's tasks); weights are relative."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ConfigError
+from .base import StepInput
+from .layout import Layout
+
+
+@dataclass(frozen=True)
+class FeatureTask:
+    """½ w ‖Ĵ J_cam q̇ + f s_f ζ + λ s̃‖²: track ṡ = −λ s̃ in the feature (invariant) space."""
+
+    gain: float = 0.3  #: λ (1/s)
+    weight: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not self.gain > 0:
+            raise ConfigError(f"qp: gain must be positive (got {self.gain})")
+
+    def contribute(self, H: np.ndarray, c: np.ndarray, inp: StepInput, lay: Layout) -> None:
+        A = np.empty((len(inp.s_tilde), lay.nv + 1))
+        A[:, :lay.nv] = inp.J_s @ inp.J_cam
+        A[:, lay.nv] = inp.f * inp.s_f
+        b = -self.gain * inp.s_tilde
+        H[:lay.nv + 1, :lay.nv + 1] += self.weight * (A.T @ A)
+        c[:lay.nv + 1] -= self.weight * (A.T @ b)
+
+
+@dataclass(frozen=True)
+class ZoomTask:
+    """½ w (ζ − ζ_ref)². ``reference = "rule"``: ζ_ref is the paper's region rule on δ (−ρ_out, 0 or ρ_in);
+    ``"resolution"``: ζ_ref = ρ_in always, so the camera zooms in as far as the visibility rows allow."""
+
+    rule: object  #: a ZoomRule (log_rate(δ), rho_in)
+    reference: str = "rule"
+    weight: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.reference not in ("rule", "resolution"):
+            raise ConfigError(f"qp: zoom_reference = {self.reference!r} is not allowed; allowed: rule, resolution")
+
+    def contribute(self, H: np.ndarray, c: np.ndarray, inp: StepInput, lay: Layout) -> None:
+        zeta_ref = self.rule.log_rate(inp.delta) if self.reference == "rule" else self.rule.rho_in
+        H[lay.zeta, lay.zeta] += self.weight
+        c[lay.zeta] -= self.weight * zeta_ref
+
+
+@dataclass(frozen=True)
+class DampingTask:
+    """½ μ ‖q̇‖² + ½ μ_f ζ²: keeps the Hessian positive definite and the redundancy tame."""
+
+    mu: float = 1e-4
+    mu_zoom: float = 1e-4
+
+    def contribute(self, H: np.ndarray, c: np.ndarray, inp: StepInput, lay: Layout) -> None:
+        H[lay.qdot, lay.qdot] += self.mu * np.eye(lay.nv)
+        H[lay.zeta, lay.zeta] += self.mu_zoom
