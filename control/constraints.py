@@ -15,7 +15,8 @@ from .layout import Layout
 
 @dataclass(frozen=True)
 class VisibilityBarrier:
-    """Keep every point δ_min inside every image side: for h ∈ {u − δ, W − δ − u, v − δ, H − δ − v},
+    """Keep every point δ_min inside every image side: for h ∈ {u − δ, W − δ − u, v − δ, H − δ − v}
+    (δ = δ_min + buffer),
     ḣ ≥ −α h − σ with ḣ = ∂h/∂q q̇ + ∂h/∂ln f ζ (∂p/∂q = J_p(ε̂) J_cam). Rows: −ḣ(x) − σ ≤ α h.
     The slack costs ρ σ + ½ ρ₂ σ² (an exact ℓ1 penalty: σ = 0 whenever the rows can be met)."""
 
@@ -23,8 +24,9 @@ class VisibilityBarrier:
     width: float
     height: float
     alpha: float = 5.0  #: 1/s
-    penalty: float = 1e4
+    penalty: float = 1e2
     penalty_quadratic: float = 1.0
+    buffer: float = 1.0  #: px kept beyond δ_min, so that the discrete-time barrier settles inside the margin
 
     def __post_init__(self) -> None:
         if not self.alpha > 0:
@@ -33,7 +35,7 @@ class VisibilityBarrier:
     def margins(self, p: np.ndarray) -> np.ndarray:
         """h of every (point, side), ordered (u − δ, W − δ − u, v − δ, H − δ − v) per point (4n,)."""
         u, v = p[:, 0], p[:, 1]
-        d = self.delta_min
+        d = self.delta_min + self.buffer
         return np.stack((u - d, self.width - d - u, v - d, self.height - d - v), axis=1).ravel()
 
     def rows(self, inp: StepInput, lay: Layout) -> tuple[np.ndarray, np.ndarray]:

@@ -26,7 +26,7 @@ class QPController:
     lens: LensLimits
     visibility: VisibilityBarrier | None = None
     joint_limits: JointLimits | None = None
-    solvers: tuple[str, ...] = ("daqp", "osqp")
+    solvers: tuple[str, ...] = ("daqp", "proxqp")
     name: str = "qp"
     _layout: Layout | None = field(default=None, repr=False)
 

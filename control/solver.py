@@ -16,7 +16,8 @@ import qpsolvers
 from ..errors import ConfigError, ZoomvsError
 
 #: solver options that make the answer accurate enough to pass the residual check
-SOLVER_OPTIONS = {"osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polish": True, "max_iter": 20000}}
+SOLVER_OPTIONS = {"osqp": {"eps_abs": 1e-8, "eps_rel": 1e-8, "polish": True, "max_iter": 100000},
+                  "proxqp": {"eps_abs": 1e-9}}
 
 
 class QPError(ZoomvsError):
@@ -33,9 +34,10 @@ class QPProblem:
     ub: np.ndarray
 
     def violation(self, x: np.ndarray) -> float:
-        """Largest violation of G x ≤ h and the bounds, relative to 1 + |rhs|."""
-        worst = max(float(np.max((self.lb - x) / (1.0 + np.abs(self.lb)), initial=0.0)),
-                    float(np.max((x - self.ub) / (1.0 + np.abs(self.ub)), initial=0.0)))
+        """Largest violation of G x ≤ h and the bounds, relative to 1 + |rhs| (infinite bounds ignored)."""
+        lo, hi = np.isfinite(self.lb), np.isfinite(self.ub)
+        worst = max(float(np.max((self.lb[lo] - x[lo]) / (1.0 + np.abs(self.lb[lo])), initial=0.0)),
+                    float(np.max((x[hi] - self.ub[hi]) / (1.0 + np.abs(self.ub[hi])), initial=0.0)))
         if self.G is not None:
             worst = max(worst, float(np.max((self.G @ x - self.h) / (1.0 + np.abs(self.h)), initial=0.0)))
         return worst

@@ -65,7 +65,7 @@ def _references(value: Any, where: str) -> tuple[int, int, int]:
 SCHEMA: dict[str, dict[str, tuple[Callable[[Any, str], Any], Any]]] = {
     "": {"description": (string, ""), "extends": (string, None), "group": (string, ""),
          "compare": (string_list, [])},
-    "scene": {"points": (_points, REQUIRED)},
+    "scene": {"points": (_points, REQUIRED), "scale": (number(positive=True), 1.0)},
     "camera": {
         "ku": (number(positive=True), 20000.0), "kv": (number(positive=True), 20000.0),
         "u0": (number(), 256.0), "v0": (number(), 256.0), "theta_deg": (number(positive=True), 90.0),
@@ -94,9 +94,10 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[Any, str], Any], Any]]] = {
                    "zoom_reference": (choice(("rule", "resolution")), "rule"),
                    "zoom_weight": (number(non_negative=True), 1e-2), "damping": (number(positive=True), 1e-4),
                    "damping_zoom": (number(positive=True), 1e-4), "visibility": (boolean, True),
-                   "visibility_alpha": (number(positive=True), 5.0), "slack_penalty": (number(positive=True), 1e4),
+                   "visibility_alpha": (number(positive=True), 5.0),
+                   "visibility_buffer": (number(non_negative=True), 1.0), "slack_penalty": (number(positive=True), 1e2),
                    "joint_limits": (boolean, True), "joint_limit_gain": (number(positive=True), 0.5),
-                   "solver": (string, "daqp"), "fallback_solver": (string, "osqp")},
+                   "solver": (string, "daqp"), "fallback_solver": (string, "proxqp")},
     "plant": {"type": (choice(("free-camera", "arm")), "free-camera"), "dofs": (integer((4, 6)), 4),
               "robot": (string, None)},
     "run": {"dt": (number(positive=True), 0.01), "t_max": (number(positive=True), 60.0),
@@ -207,7 +208,7 @@ def _camera(cfg: dict, raw: dict, robot: Robot | None, path: Path) -> tuple[Zoom
 def _plant(cfg: dict, camera: ZoomCamera, robot: Robot | None, f_start: float, path: Path):
     """(points_W, X_start, X_goal, make_plant). Free camera: [scene] points are world coordinates. Arm:
     they are given in the desired camera frame C*, which is the camera frame at [goal] q."""
-    points = cfg["scene"]["points"]
+    points = cfg["scene"]["points"] * cfg["scene"]["scale"]
     if robot is None:
         for section in ("goal", "start"):
             if cfg[section]["q"] is not None:
@@ -245,7 +246,7 @@ def _controller(cfg: dict, law: str, camera: ZoomCamera, f_rate_max: float, zoom
     visibility = None
     if ctl["visibility"]:
         visibility = VisibilityBarrier(getattr(zoom, "delta_min", 40.0), camera.width, camera.height,
-                                       ctl["visibility_alpha"], ctl["slack_penalty"])
+                                       ctl["visibility_alpha"], ctl["slack_penalty"], buffer=ctl["visibility_buffer"])
     limits = None
     if ctl["joint_limits"] and robot is not None:
         limits = JointLimits(robot.q_min, robot.q_max, robot.v_max, ctl["joint_limit_gain"])

@@ -120,9 +120,36 @@ class Run:
         return self.outcome == "converged"
 
 
+@dataclass(slots=True)
+class Observation:
+    """What the camera sees at one step, and its linearization."""
+
+    P_C: np.ndarray  #: points in the camera frame (n×3)
+    K: np.ndarray
+    p: np.ndarray  #: pixels (n×3)
+    lin: object  #: Linearization
+    eps_true: np.ndarray
+
+
+def observe(sc: Scenario, plant) -> Observation:
+    """Project the target with the plant's camera pose and focal length; raises GeometryError if a
+    point is behind the camera."""
+    P_C = points_in_frame(plant.X_WC, sc.points_W)
+    K = sc.camera.intrinsics(plant.f)
+    p = sc.camera.project(P_C, plant.f, K)
+    return Observation(P_C, K, p, linearize(sc.space, p, K, plant.f), 1.0 / P_C[:, 2])
+
+
+def step_input(sc: Scenario, plant, obs: Observation, s_tilde: np.ndarray, eps_hat: np.ndarray) -> StepInput:
+    """The controller's input for an observation and a depth estimate."""
+    J_p = obs.lin.pixel_jacobian(eps_hat)
+    return StepInput(s_tilde, obs.lin.ds_dp @ J_p, obs.lin.s_f, J_p, obs.p, obs.lin.d, plant.camera_jacobian(),
+                     getattr(plant, "q", None), plant.f, sc.camera.border_distance(obs.p), sc.dt)
+
+
 def simulate(sc: Scenario) -> Run:
     """Run one scenario to convergence, stall, failure or its time limit."""
-    cam, space, tol = sc.camera, sc.space, sc.tolerances
+    space, tol = sc.space, sc.tolerances
     p_star = sc.desired_image()
     space.validate(p_star, "desired")
     s_star = space.features(p_star)
@@ -135,38 +162,32 @@ def simulate(sc: Scenario) -> Run:
     best = np.empty(steps)  # best ‖s̃‖ so far, for the stall test
     window = max(1, int(round(tol.stall_window / dt)))
     outcome, message, prev = "timeout", f"time limit {sc.t_max:g} s reached", None
-    f_min, f_max = cam.f_range
+    f_min, f_max = sc.camera.f_range
     start = time.perf_counter()
     k = 0
     for k in range(steps):
         f = plant.f
-        P_C = points_in_frame(plant.X_WC, sc.points_W)
-        K = cam.intrinsics(f)
         try:
-            p = cam.project(P_C, f, K)
+            obs = observe(sc, plant)
         except GeometryError as exc:
             outcome, message = "behind-camera", f"t = {k * dt:.2f} s: {exc}"
             break
-        lin = linearize(space, p, K, f)
+        lin, p, eps_true = obs.lin, obs.p, obs.eps_true
         s_tilde = space.error(lin.s, s_star)
-        eps_true = 1.0 / P_C[:, 2]
         if prev is None:
-            obs = DepthObservation(s_tilde, eps_true)
+            depth_obs = DepthObservation(s_tilde, eps_true)
         else:
             s_prev, W_prev, known_prev = prev
-            obs = DepthObservation(s_tilde, eps_true, space.error(lin.s, s_prev) / dt, W_prev, known_prev, dt)
-        eps_hat = estimator.update(obs)
-        J_p = lin.pixel_jacobian(eps_hat)
-        J = lin.ds_dp @ J_p
-        J_cam = plant.camera_jacobian()
-        delta = cam.border_distance(p)
-        q = getattr(plant, "q", None)
+            depth_obs = DepthObservation(s_tilde, eps_true, space.error(lin.s, s_prev) / dt, W_prev, known_prev, dt)
+        eps_hat = estimator.update(depth_obs)
+        inp = step_input(sc, plant, obs, s_tilde, eps_hat)
         try:
-            cmd = sc.controller.command(StepInput(s_tilde, J, lin.s_f, J_p, p, lin.d, J_cam, q, f, delta, dt))
+            cmd = sc.controller.command(inp)
         except QPError as exc:
             outcome, message = "solver-failure", f"t = {k * dt:.2f} s: {exc}"
             break
-        twist = J_cam @ cmd.qdot
+        twist = inp.J_cam @ cmd.qdot
+        J, delta, q = inp.J_s, inp.delta, inp.q
 
         err = math.sqrt(s_tilde @ s_tilde)
         gradient = J.T @ s_tilde
