@@ -35,6 +35,7 @@ class Command:
     slack: float = 0.0  #: visibility slack σ used (px/s)
     solve_time: float = 0.0  #: s
     active_rows: int = 0  #: visibility rows active at the solution
-    limits_active: int = 0  #: joint/lens bounds active at the solution
+    limits_active: int = 0  #: joint bounds (position or velocity) active at the solution
+    zoom_limited: bool = False  #: the zoom rate sits on a lens or zoom-rate bound
     solver_failures: int = 0  #: solvers that failed before the one that answered
     solver: str = ""

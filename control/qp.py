@@ -63,9 +63,9 @@ class QPController:
         active_rows = 0
         if problem.G is not None:
             active_rows = int(np.count_nonzero(problem.G @ x - problem.h > -1e-7 * (1.0 + np.abs(problem.h))))
-        box = slice(0, lay.zeta + 1)
-        at_bound = (np.abs(x[box] - problem.lb[box]) <= 1e-9 * (1.0 + np.abs(problem.lb[box]))) | \
-                   (np.abs(x[box] - problem.ub[box]) <= 1e-9 * (1.0 + np.abs(problem.ub[box])))
+        at_bound = (np.abs(x - problem.lb) <= 1e-9 * (1.0 + np.abs(problem.lb))) | \
+                   (np.abs(x - problem.ub) <= 1e-9 * (1.0 + np.abs(problem.ub)))
+        joints_at_bound = int(np.count_nonzero(at_bound[lay.qdot])) if self.joint_limits is not None else 0
         return Command(qdot=x[lay.qdot].copy(), f_rate=float(x[lay.zeta]) * inp.f, slack=float(x[lay.sigma]),
-                       solve_time=elapsed, active_rows=active_rows, limits_active=int(np.count_nonzero(at_bound)),
-                       solver_failures=failures, solver=solver)
+                       solve_time=elapsed, active_rows=active_rows, limits_active=joints_at_bound,
+                       zoom_limited=bool(at_bound[lay.zeta]), solver_failures=failures, solver=solver)

@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import lapack
 
 from ..errors import ConfigError
 from .base import StepInput
@@ -53,11 +54,20 @@ class ZoomTask:
 
 @dataclass(frozen=True)
 class DampingTask:
-    """½ μ ‖q̇‖² + ½ μ_f ζ²: keeps the Hessian positive definite and the redundancy tame."""
+    """½ μ ‖q̇‖² + ½ μ_f ζ² + ½ μ_N ‖N q̇‖², N = I − J_cam⁺ J_cam the projector onto the joint motions that
+    do not move the camera. μ and μ_f keep the Hessian positive definite; they are kept small because
+    they also slow the weakly observed directions of the servo (translation along the optical axis in
+    front of a nearly planar target). μ_N tames the redundancy without touching the camera motion."""
 
-    mu: float = 1e-4
-    mu_zoom: float = 1e-4
+    mu: float = 1e-6
+    mu_zoom: float = 1e-6
+    mu_null: float = 1e-2
 
     def contribute(self, H: np.ndarray, c: np.ndarray, inp: StepInput, lay: Layout) -> None:
         H[lay.qdot, lay.qdot] += self.mu * np.eye(lay.nv)
         H[lay.zeta, lay.zeta] += self.mu_zoom
+        J = inp.J_cam
+        if self.mu_null > 0 and lay.nv > J.shape[0]:
+            # N = I − Jᵀ (J Jᵀ)⁻¹ J (a tiny damping keeps the solve defined at singular configurations)
+            _, JJ_inv_J, _ = lapack.dposv(J @ J.T + 1e-9 * np.eye(J.shape[0]), J)
+            H[lay.qdot, lay.qdot] += self.mu_null * (np.eye(lay.nv) - J.T @ JJ_inv_J)

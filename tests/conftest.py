@@ -35,9 +35,10 @@ def skewed_camera() -> ZoomCamera:
 
 
 @functools.lru_cache(maxsize=None)
-def run_experiment(name: str, **overrides):
-    """simulate() of a shipped experiment (cached per session), with Scenario fields overridden."""
-    sc = load_experiment(name).scenario
+def run_experiment(name: str, controller: str | None = None, **overrides):
+    """simulate() of a shipped experiment (cached per session), with its controller replaced and
+    Scenario fields overridden."""
+    sc = load_experiment(name, controller=controller).scenario
     for key, value in overrides.items():
         setattr(sc, key, value)
     run = simulate(sc)

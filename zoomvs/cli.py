@@ -15,9 +15,10 @@ GROUPS = {"paper": "the paper's simulations 1–3 in every feature space, and th
 
 
 def _run_one(name: str, out_dir: Path, figures: bool, quiet: bool) -> tuple[dict, dict | None]:
+    """Run an experiment (and the controllers it compares with), write logs, report and figures."""
     from .config import load_experiment
     from .metrics import summarize
-    from .report import summary_lines, write_run_report
+    from .report import side_by_side, summary_lines, write_figures, write_run_report
     from .runlog import save_run
     from .simulation import simulate
 
@@ -25,10 +26,21 @@ def _run_one(name: str, out_dir: Path, figures: bool, quiet: bool) -> tuple[dict
     run = simulate(experiment.scenario)
     summary = summarize(run)
     save_run(out_dir / "log.npz", run, summary)
+    comparisons = []
+    for other in experiment.compare:
+        other_run = simulate(load_experiment(name, controller=other).scenario)
+        other_summary = summarize(other_run)
+        folder = f"compare-{other}"
+        save_run(out_dir / folder / "log.npz", other_run, other_summary)
+        if figures:
+            write_figures(other_run, out_dir / folder / "figures")
+        comparisons.append((other_summary, folder))
     if figures:
-        write_run_report(run, summary, experiment.paper, out_dir)
+        write_run_report(run, summary, experiment.paper, out_dir, comparisons=comparisons)
     if not quiet:
         print("\n".join(summary_lines(summary, experiment.paper)))
+        if comparisons:
+            print("\n" + side_by_side([summary] + [s for s, _ in comparisons]))
         print(f"wrote         {out_dir / 'log.npz'}" + (f", {out_dir / 'report.md'}, {out_dir / 'figures'}/" if figures else ""))
         print()
     return summary, experiment.paper

@@ -92,8 +92,8 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[Any, str], Any], Any]]] = {
     "controller": {"law": (choice(CONTROLLER_NAMES), "pseudo-inverse"), "gain": (number(positive=True), 0.3),
                    "feature_weight": (number(positive=True), 1.0),
                    "zoom_reference": (choice(("rule", "resolution")), "rule"),
-                   "zoom_weight": (number(non_negative=True), 1e-2), "damping": (number(positive=True), 1e-4),
-                   "damping_zoom": (number(positive=True), 1e-4), "visibility": (boolean, True),
+                   "zoom_weight": (number(non_negative=True), 1e-4), "damping": (number(positive=True), 1e-6),
+                   "damping_zoom": (number(positive=True), 1e-6), "damping_null": (number(non_negative=True), 1e-2), "visibility": (boolean, True),
                    "visibility_alpha": (number(positive=True), 5.0),
                    "visibility_buffer": (number(non_negative=True), 1.0), "slack_penalty": (number(positive=True), 1e2),
                    "joint_limits": (boolean, True), "joint_limit_gain": (number(positive=True), 0.5),
@@ -239,7 +239,7 @@ def _controller(cfg: dict, law: str, camera: ZoomCamera, f_rate_max: float, zoom
         return PseudoInverseController(ctl["gain"], zoom, camera.f_range)
     solvers = tuple(s for s in (ctl["solver"], ctl["fallback_solver"]) if s)
     check_solvers(solvers, f"{path}: controller.solver")
-    tasks = [FeatureTask(ctl["gain"], ctl["feature_weight"]), DampingTask(ctl["damping"], ctl["damping_zoom"])]
+    tasks = [FeatureTask(ctl["gain"], ctl["feature_weight"]), DampingTask(ctl["damping"], ctl["damping_zoom"], ctl["damping_null"])]
     if isinstance(zoom, ZoomRule):
         tasks.append(ZoomTask(zoom, ctl["zoom_reference"], ctl["zoom_weight"]))
     rate = f_rate_max if isinstance(zoom, ZoomRule) else 0.0  # a fixed zoom policy pins ζ = 0

@@ -58,7 +58,7 @@ def plot_image(run: Run, path: Path) -> Path:
     ax.set_aspect("equal")
     ax.set_xlabel("u (px)")
     ax.set_ylabel("v (px)")
-    ax.set_title(f"{run.scenario.name}: image-point trajectories")
+    ax.set_title(f"{run.scenario.name}: image-point trajectories ({run.scenario.controller.name})")
     ax.legend(loc="lower left", fontsize=7)
     return _save(fig, path)
 
@@ -119,8 +119,59 @@ def plot_depth(run: Run, path: Path) -> Path:
     return _save(fig, path)
 
 
+def plot_zoom_rate(run: Run, path: Path) -> Path:
+    log = run.log
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    ax.plot(log.t, log.f_rate * 1e3, label="ḟ")
+    ax.axhline(0, color="k", lw=0.8)
+    ax.set_title(f"{run.scenario.name}: zoom rate")
+    _finish(ax, "ḟ (mm/s)", "t (s)")
+    return _save(fig, path)
+
+
+def plot_joints(run: Run, path: Path) -> Path:
+    """Each joint's position as a fraction of its range: 0 and 1 are the URDF limits."""
+    robot = run.scenario.make_plant().robot
+    log = run.log
+    fig, ax = plt.subplots(figsize=(7, 4))
+    span = robot.q_max - robot.q_min
+    for j in range(log.q.shape[1]):
+        ax.plot(log.t, (log.q[:, j] - robot.q_min[j]) / span[j], label=robot.model.names[j + 1])
+    ax.axhline(0.0, color="k", ls="--", lw=1)
+    ax.axhline(1.0, color="k", ls="--", lw=1, label="limits")
+    ax.set_title(f"{run.scenario.name}: joint positions within their limits ({run.scenario.controller.name})")
+    ax.set_ylabel("(q − q_min) / (q_max − q_min)")
+    ax.set_xlabel("t (s)")
+    ax.legend(fontsize=7, ncol=2)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def plot_qp(run: Run, path: Path) -> Path:
+    log = run.log
+    fig, (a, b) = plt.subplots(2, 1, figsize=(7, 4.5), sharex=True)
+    a.plot(log.t, log.slack, label="visibility slack σ")
+    _finish(a, "σ (px/s)")
+    b.step(log.t, log.active_rows, where="post", label="active visibility rows")
+    b.step(log.t, log.limits_active, where="post", label="joint bounds active")
+    b.step(log.t, log.zoom_limited, where="post", label="zoom on a lens/rate bound")
+    _finish(b, "count", "t (s)")
+    a.set_title(f"{run.scenario.name}: QP diagnostics")
+    return _save(fig, path)
+
+
 FIGURES = {"image": plot_image, "pose_error": plot_pose_error, "feature_error": plot_feature_error,
-           "zoom": plot_zoom, "depth": plot_depth}
+           "zoom": plot_zoom, "zoom_rate": plot_zoom_rate, "depth": plot_depth}
+
+
+def figures_for(run: Run) -> dict:
+    """The figures that apply to a run: joints for an arm, diagnostics for a QP controller."""
+    figures = dict(FIGURES)
+    if run.log.q.shape[1]:
+        figures["joints"] = plot_joints
+    if run.scenario.controller.name == "qp":
+        figures["qp"] = plot_qp
+    return figures
 
 
 def _fmt(x: Any, digits: int = 3) -> str:
@@ -170,11 +221,15 @@ def summary_lines(summary: dict[str, Any], paper: dict[str, Any] | None) -> list
     return lines
 
 
+def write_figures(run: Run, fig_dir: Path) -> dict[str, Path]:
+    return {name: plot(run, fig_dir / f"{name}.png") for name, plot in figures_for(run).items()}
+
+
 def write_run_report(run: Run, summary: dict[str, Any], paper: dict[str, Any] | None, out_dir: Path,
-                     log_name: str = "log.npz") -> Path:
-    """Figures in ``out_dir/figures`` and ``out_dir/report.md``."""
-    fig_dir = out_dir / "figures"
-    figures = {name: plot(run, fig_dir / f"{name}.png") for name, plot in FIGURES.items()}
+                     log_name: str = "log.npz", comparisons: list[tuple[dict[str, Any], str]] = ()) -> Path:
+    """Figures in ``out_dir/figures`` and ``out_dir/report.md``. ``comparisons`` are (summary, folder
+    relative to out_dir) of the same experiment run with other controllers, shown side by side."""
+    figures = write_figures(run, out_dir / "figures")
     sc = run.scenario
     md = [f"# {sc.name}", "", sc.description, "", "## Summary", "", "```", *summary_lines(summary, paper), "```", "",
           f"Outcome `{summary['outcome']}`: {OUTCOMES[summary['outcome']]}.", "",
@@ -183,11 +238,39 @@ def write_run_report(run: Run, summary: dict[str, Any], paper: dict[str, Any] | 
           "As in the paper's simulation, every point is projected even when it lies outside the image; the "
           "report counts the time any point spent outside.", "",
           f"Run log: `{log_name}` (numpy .npz, no pickle).", ""]
+    if comparisons:
+        md += ["## Controllers side by side", "", side_by_side([summary] + [s for s, _ in comparisons]), ""]
+        for s, folder in comparisons:
+            md += [f"{s['controller']}: log `{folder}/log.npz`", "",
+                   f"![image, {s['controller']}]({folder}/figures/image.png)", ""]
     for name, path in figures.items():
         md += [f"![{name}](figures/{path.name})", ""]
     report = out_dir / "report.md"
     write_text(report, "\n".join(md))
     return report
+
+
+def side_by_side(summaries: list[dict[str, Any]]) -> str:
+    """One column per controller: convergence, pose error, visibility, joint limits, zoom, QP use."""
+    rows = [
+        ("outcome", lambda s: s["outcome"]),
+        ("time (s)", lambda s: f"{s['time_s']:.2f}"),
+        ("final error in x, y, z (mm, absolute)", lambda s: f"{s['final']['err_x_mm']:.3g}, {s['final']['err_y_mm']:.3g}, {s['final']['err_z_mm']:.3g}"),
+        ("final rotation error (rad)", lambda s: f"{s['final']['rotation_rad']:.2g}"),
+        ("min δ (px)", lambda s: f"{s['min_delta_px']:.1f}"),
+        ("time with a point outside the image (s)", lambda s: f"{s['time_outside_image_s']:.2f}"),
+        ("time inside the δ_min margin (s)", lambda s: _fmt(s["time_outside_margin_s"])),
+        ("smallest joint-limit margin (rad)", lambda s: f"{s['joints']['min_margin_rad']:.3g} ({s['joints']['closest_joint']})" if s["joints"] else "–"),
+        ("steps outside the joint limits", lambda s: str(s["joints"]["steps_outside_limits"]) if s["joints"] else "–"),
+        ("peak joint speed / limit", lambda s: f"{s['joints']['max_speed_ratio']:.2f}" if s["joints"] else "–"),
+        ("final f (mm)", lambda s: f"{s['final']['f_mm']:.2f}"),
+        ("slack used (s)", lambda s: f"{s['slack_time_s']:.2f}"),
+        ("solver failures", lambda s: str(s["solver_failures"])),
+    ]
+    head = "| | " + " | ".join(s["controller"] for s in summaries) + " |"
+    lines = [head, "|---|" + "---|" * len(summaries)]
+    lines += [f"| {label} | " + " | ".join(get(s) for s in summaries) + " |" for label, get in rows]
+    return "\n".join(lines)
 
 
 def comparison_table(rows: list[tuple[dict[str, Any], dict[str, Any] | None]]) -> str:

@@ -88,7 +88,8 @@ class RunLog:
     slack: np.ndarray  #: (k,) visibility slack σ of the QP (0 for other controllers)
     solve_time: np.ndarray  #: (k,) QP solve time (s)
     active_rows: np.ndarray  #: (k,) active visibility rows
-    limits_active: np.ndarray  #: (k,) active joint/lens bounds
+    limits_active: np.ndarray  #: (k,) active joint bounds
+    zoom_limited: np.ndarray  #: (k,) 1 where the zoom rate sits on a lens or zoom-rate bound
     solver_failures: np.ndarray  #: (k,) solvers that failed before one answered
 
     @classmethod
@@ -96,7 +97,7 @@ class RunLog:
         z = np.zeros
         return cls(z(steps), z((steps, 4, 4)), z(steps), z(steps), z((steps, n, 2)), z((steps, m)),
                    z((steps, n)), z((steps, n)), z((steps, 6)), z(steps), z(steps), z((steps, nq)),
-                   z((steps, nv)), z(steps), z(steps), z(steps), z(steps), z(steps))
+                   z((steps, nv)), z(steps), z(steps), z(steps), z(steps), z(steps), z(steps))
 
     def trimmed(self, k: int) -> "RunLog":
         return RunLog(**{name: value[:k] for name, value in vars(self).items()})
@@ -198,6 +199,7 @@ def simulate(sc: Scenario) -> Run:
             log.q[k] = q
         log.qdot[k], log.slack[k], log.solve_time[k] = cmd.qdot, cmd.slack, cmd.solve_time
         log.active_rows[k], log.limits_active[k], log.solver_failures[k] = cmd.active_rows, cmd.limits_active, cmd.solver_failures
+        log.zoom_limited[k] = cmd.zoom_limited
         best[k] = err if k == 0 else min(err, best[k - 1])
         if err < tol.features:
             outcome, message = _judge_pose(plant.X_WC, sc.X_goal, tol, k * dt)

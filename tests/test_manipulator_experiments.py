@@ -1,0 +1,64 @@
+"""The shipped manipulator experiments (Panda, UR5): the QP controller converges, keeps the points inside
+the δ margin once recovered and never leaves the joint limits; the pseudo-inverse law does not."""
+
+import numpy as np
+import pytest
+
+from zoomvs.cli import main
+from zoomvs.config import available_experiments, load_experiment
+
+from conftest import run_experiment
+
+ARM_EXPERIMENTS = [n for n in available_experiments() if load_experiment(n).robot is not None]
+
+
+def test_there_are_panda_and_ur5_experiments():
+    assert {"panda-qp", "panda-qp-margin", "panda-qp-outside", "panda-qp-lens-limit", "panda-qp-joint-limit",
+            "ur5-qp", "ur5-qp-outside"} <= set(ARM_EXPERIMENTS)
+
+
+@pytest.mark.parametrize("name", ARM_EXPERIMENTS)
+def test_qp_converges_keeps_the_margin_and_the_joint_limits(name):
+    run, summary = run_experiment(name)
+    assert run.scenario.controller.name == "qp"
+    assert run.outcome == "converged", run.message
+    final = summary["final"]
+    assert max(final["err_x_mm"], final["err_y_mm"], final["err_z_mm"]) < 0.1 and final["rotation_rad"] < 1e-4
+    delta_min = run.scenario.zoom.delta_min
+    recovered = int(np.argmax(run.log.delta >= delta_min))
+    assert run.log.delta[recovered] >= delta_min
+    assert np.all(run.log.delta[recovered:] >= delta_min), "a point re-entered the δ margin"
+    robot = run.scenario.make_plant().robot
+    assert np.all(run.log.q >= robot.q_min) and np.all(run.log.q <= robot.q_max)
+    assert np.all(np.abs(run.log.qdot) <= robot.v_max * (1 + 1e-9))
+    assert summary["solver_failures"] == 0
+    if run.log.delta[0] >= delta_min:
+        assert summary["slack_max"] == 0.0, "a start inside the margin used the slack"
+
+
+def test_pseudo_inverse_loses_points_where_the_qp_keeps_them():
+    """Lens at its widest: the pseudo-inverse law's 1.5 rad turn sweeps points out of the image."""
+    qp, qp_summary = run_experiment("panda-qp-lens-limit")
+    pinv, pinv_summary = run_experiment("panda-qp-lens-limit", controller="pseudo-inverse")
+    assert pinv_summary["points_outside_at_start"] == 0 and pinv_summary["time_outside_image_s"] > 1.0
+    assert qp_summary["time_outside_image_s"] == 0.0
+    assert np.allclose(qp.log.f, qp.scenario.camera.f_range[0], rtol=1e-12)  # the zoom could not help: the arm did
+
+
+def test_pseudo_inverse_leaves_a_joint_limit_where_the_qp_does_not():
+    _, pinv_summary = run_experiment("panda-qp-joint-limit", controller="pseudo-inverse")
+    _, qp_summary = run_experiment("panda-qp-joint-limit")
+    assert pinv_summary["joints"]["steps_outside_limits"] > 0 and pinv_summary["joints"]["min_margin_rad"] < -0.5
+    assert qp_summary["joints"]["steps_outside_limits"] == 0
+
+
+def test_report_shows_both_controllers_side_by_side(tmp_path, capsys):
+    assert main(["run", "panda-qp-lens-limit", "--out", str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
+    assert "| | qp | pseudo-inverse |" in printed
+    out = tmp_path / "panda-qp-lens-limit"
+    report = (out / "report.md").read_text()
+    assert "## Controllers side by side" in report and "| | qp | pseudo-inverse |" in report
+    assert (out / "compare-pseudo-inverse" / "log.npz").is_file()
+    names = sorted(p.name for p in (out / "figures").glob("*.png"))
+    assert {"joints.png", "qp.png", "zoom_rate.png", "image.png"} <= set(names)
