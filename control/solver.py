@@ -34,13 +34,11 @@ class QPProblem:
     ub: np.ndarray
 
     def violation(self, x: np.ndarray) -> float:
-        """Largest violation of G x ≤ h and the bounds, relative to 1 + |rhs| (infinite bounds ignored)."""
-        lo, hi = np.isfinite(self.lb), np.isfinite(self.ub)
-        worst = max(float(np.max((self.lb[lo] - x[lo]) / (1.0 + np.abs(self.lb[lo])), initial=0.0)),
-                    float(np.max((x[hi] - self.ub[hi]) / (1.0 + np.abs(self.ub[hi])), initial=0.0)))
+        """Largest violation of G x ≤ h and lb ≤ x ≤ ub, in the rows' own units (0 if none)."""
+        worst = max(0.0, (self.lb - x).max(), (x - self.ub).max())
         if self.G is not None:
-            worst = max(worst, float(np.max((self.G @ x - self.h) / (1.0 + np.abs(self.h)), initial=0.0)))
-        return worst
+            worst = max(worst, (self.G @ x - self.h).max())
+        return float(worst)
 
 
 def check_solvers(names: tuple[str, ...], where: str) -> tuple[str, ...]:

@@ -14,7 +14,7 @@ ARM_EXPERIMENTS = [n for n in available_experiments() if load_experiment(n).robo
 
 def test_there_are_panda_and_ur5_experiments():
     assert {"panda-qp", "panda-qp-margin", "panda-qp-outside", "panda-qp-lens-limit", "panda-qp-joint-limit",
-            "ur5-qp", "ur5-qp-outside"} <= set(ARM_EXPERIMENTS)
+            "panda-qp-null-drift", "ur5-qp", "ur5-qp-outside", "ur5-qp-joint-limit"} <= set(ARM_EXPERIMENTS)
 
 
 @pytest.mark.parametrize("name", ARM_EXPERIMENTS)
@@ -46,10 +46,20 @@ def test_pseudo_inverse_loses_points_where_the_qp_keeps_them():
 
 
 def test_pseudo_inverse_leaves_a_joint_limit_where_the_qp_does_not():
-    _, pinv_summary = run_experiment("panda-qp-joint-limit", controller="pseudo-inverse")
-    _, qp_summary = run_experiment("panda-qp-joint-limit")
+    _, pinv_summary = run_experiment("panda-qp-null-drift", controller="pseudo-inverse")
+    _, qp_summary = run_experiment("panda-qp-null-drift")
     assert pinv_summary["joints"]["steps_outside_limits"] > 0 and pinv_summary["joints"]["min_margin_rad"] < -0.5
+    assert pinv_summary["joints"]["max_speed_ratio"] > 1.0
     assert qp_summary["joints"]["steps_outside_limits"] == 0
+
+
+@pytest.mark.parametrize("name", ["panda-qp-joint-limit", "ur5-qp-joint-limit"])
+def test_joint_bounds_are_active_on_the_way_and_the_servo_still_converges(name):
+    qp, qp_summary = run_experiment(name)
+    _, pinv_summary = run_experiment(name, controller="pseudo-inverse")
+    assert (qp.log.limits_active > 0).sum() >= 50  # the QP pressed against a joint bound for ≥ 0.5 s
+    assert qp.outcome == "converged" and qp_summary["joints"]["steps_outside_limits"] == 0
+    assert pinv_summary["joints"]["steps_outside_limits"] > 0
 
 
 def test_report_shows_both_controllers_side_by_side(tmp_path, capsys):

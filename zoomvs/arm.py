@@ -33,6 +33,12 @@ class ArmPlant:
         """J_cam (6×nv) at the current q, in the camera frame."""
         return pin.getFrameJacobian(self.model, self.data, self.robot.camera_frame, pin.LOCAL)
 
+    def set_state(self, q: np.ndarray, f: float) -> None:
+        """Place the arm at q with focal length f (replays and benchmarks)."""
+        self.q = np.array(q, dtype=float)
+        self.f = float(f)
+        self._update()
+
     def step(self, qdot: np.ndarray, f_next: float, dt: float) -> None:
         self.q = pin.integrate(self.model, self.q, qdot * dt)
         self.f = f_next

@@ -1,17 +1,24 @@
-"""``zoomvs bench paper``: per-step timing of the control step on the states of a real simulation-2 run,
-and the wall time of whole runs. Figures are medians and p90 over many repetitions (never a test)."""
+"""``zoomvs bench paper|panda``: per-step timing of the control step on the states of a recorded run,
+and (paper) the wall time of whole runs. Figures are medians and p90 over many repetitions, printed;
+never a test.
+
+The states (camera pose or joint positions, focal length) of one simulation are replayed in a loop,
+so every part is timed on realistic inputs: kinematics (arm), features and Jacobians, depth update,
+controller (for the QP: assembly and solve separately), and the whole step.
+"""
 
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
+import qpsolvers
 
 from .config import load_experiment
-from .control import StepInput
+from .control import QPError, solve
 from .depth import DepthObservation
-from .simulation import simulate
-from .spaces import linearize
+from .simulation import observe, simulate, step_input
 
 
 def _stats(samples_s: np.ndarray) -> str:
@@ -19,56 +26,90 @@ def _stats(samples_s: np.ndarray) -> str:
     return f"median {np.median(us):8.1f} µs   p90 {np.percentile(us, 90):8.1f} µs"
 
 
-def time_control_step(experiment: str = "paper-sim2", steps: int = 5000) -> dict[str, np.ndarray]:
-    """Replay the recorded states of one run and time each part of the control step on them:
-    features + Jacobian, depth update, zoom rule, control law, and the whole step."""
+def time_control_step(experiment: str, steps: int = 5000) -> tuple[dict[str, np.ndarray], list]:
+    """Replay the recorded states of one run ``steps`` times in total and time each part of the step.
+    Returns the samples per part and the QP problems met (for the per-solver comparison)."""
     sc = load_experiment(experiment).scenario
     run = simulate(sc)
-    log, cam, space = run.log, sc.camera, sc.space
+    log, space = run.log, sc.space
     s_star = space.features(sc.desired_image())
-    estimator = sc.make_estimator()
-    J_cam = sc.make_plant().camera_jacobian()
-    parts = {name: np.empty(steps) for name in ("features+jacobian", "depth update", "margin δ", "control law", "whole step")}
-    n_log = len(log.t)
-    prev = None
-    clock = time.perf_counter
+    plant, estimator = sc.make_plant(), sc.make_estimator()
+    is_qp = sc.controller.name == "qp"
+    names = ["kinematics", "features+jacobians", "depth update"] + (["qp assembly", "qp solve"] if is_qp else ["control law"])
+    parts = {name: np.empty(steps) for name in names + ["whole step"]}
+    problems, prev, clock = [], None, time.perf_counter
+    arm = log.q.shape[1] > 0
     for i in range(steps):
-        k = i % n_log
+        k = i % len(log.t)
         if k == 0:
             prev = None
-        p = np.c_[log.p[k], np.ones(len(log.p[k]))]
-        f = float(log.f[k])
         t0 = clock()
-        lin = linearize(space, p, cam.intrinsics(f), f)
-        s_tilde = space.error(lin.s, s_star)
+        plant.set_state(log.q[k] if arm else log.X_WC[k], float(log.f[k]))
         t1 = clock()
-        if prev is None:
-            obs = DepthObservation(s_tilde, log.eps_true[k])
-        else:
-            obs = DepthObservation(s_tilde, log.eps_true[k], space.error(lin.s, prev[0]) / sc.dt, prev[1], prev[2], sc.dt)
-        eps = estimator.update(obs)
-        J = lin.jacobian(eps)
+        obs = observe(sc, plant)
+        s_tilde = space.error(obs.lin.s, s_star)
         t2 = clock()
-        delta = cam.border_distance(p)
+        depth_obs = DepthObservation(s_tilde, obs.eps_true) if prev is None else DepthObservation(
+            s_tilde, obs.eps_true, space.error(obs.lin.s, prev[0]) / sc.dt, prev[1], prev[2], sc.dt)
+        eps = estimator.update(depth_obs)
         t3 = clock()
-        cmd = sc.controller.command(StepInput(s_tilde, J, lin.s_f, lin.pixel_jacobian(eps), p, lin.d, J_cam, None, f, delta, sc.dt))
-        twist = J_cam @ cmd.qdot
-        prev = (lin.s, lin.regressor(twist[:3]), lin.J_R @ twist[3:] + lin.s_f * cmd.f_rate)
-        t4 = clock()
-        parts["features+jacobian"][i] = t1 - t0
-        parts["depth update"][i] = t2 - t1
-        parts["margin δ"][i] = t3 - t2
-        parts["control law"][i] = t4 - t3
-        parts["whole step"][i] = t4 - t0
-    return parts
+        inp = step_input(sc, plant, obs, s_tilde, eps)
+        if is_qp:
+            problem = sc.controller.build(inp)
+            t4 = clock()
+            x = solve(problem, sc.controller.solvers)[0]
+            qdot, f_rate = x[:plant.nv], float(x[plant.nv]) * inp.f
+            t5 = clock()
+            if i % 10 == 0:
+                problems.append(problem)
+        else:
+            t4 = t3
+            cmd = sc.controller.command(inp)
+            qdot, f_rate = cmd.qdot, cmd.f_rate
+            t5 = clock()
+        twist = inp.J_cam @ qdot
+        prev = (obs.lin.s, obs.lin.regressor(twist[:3]), obs.lin.J_R @ twist[3:] + obs.lin.s_f * f_rate)
+        parts["kinematics"][i] = t1 - t0
+        parts["features+jacobians"][i] = t2 - t1 + (t4 - t3 if not is_qp else 0.0)
+        parts["depth update"][i] = t3 - t2
+        if is_qp:
+            parts["qp assembly"][i] = t4 - t3
+            parts["qp solve"][i] = t5 - t4
+        else:
+            parts["control law"][i] = t5 - t3
+        parts["whole step"][i] = t5 - t0
+    return parts, problems
+
+
+def _print_parts(experiment: str, parts: dict[str, np.ndarray]) -> None:
+    print(f"{experiment}: one control step over {len(parts['whole step'])} steps (states replayed from a recorded run)")
+    for name, samples in parts.items():
+        print(f"  {name:20s} {_stats(samples)}")
+
+
+def bench_solvers(problems: list, label: str) -> None:
+    """Solve the same QP problems with every installed solver: time, failures and worst violation."""
+    print(f"{label}: each installed QP solver on the same {len(problems)} problems")
+    for name in sorted(qpsolvers.available_solvers):
+        times, failures, worst = [], 0, 0.0
+        for problem in problems:
+            start = time.perf_counter()
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    x = solve(problem, (name,), tolerance=np.inf)[0]
+            except QPError:
+                failures += 1
+                continue
+            times.append(time.perf_counter() - start)
+            worst = max(worst, problem.violation(x))
+        timing = _stats(np.array(times)) if times else "no solution"
+        print(f"  {name:10s} {timing}   failures {failures}   worst constraint violation {worst:.1e}")
 
 
 def bench_paper(steps: int = 5000, repeats: int = 7) -> None:
     for experiment in ("paper-sim2", "paper-sim2-moment"):
-        parts = time_control_step(experiment, steps)
-        print(f"{experiment}: one control step over {steps} steps (states replayed from a recorded run)")
-        for name, samples in parts.items():
-            print(f"  {name:20s} {_stats(samples)}")
+        _print_parts(experiment, time_control_step(experiment, steps)[0])
     sc = load_experiment("paper-sim2").scenario
     walls, n_steps = [], 0
     for _ in range(repeats):
@@ -79,3 +120,10 @@ def bench_paper(steps: int = 5000, repeats: int = 7) -> None:
     print(f"paper-sim2: whole simulation ({n_steps} steps, plant and logging included) over {repeats} runs: "
           f"median {np.median(walls):.3f} s   p90 {np.percentile(walls, 90):.3f} s   "
           f"({np.median(walls) / n_steps * 1e6:.0f} µs per step; the paper reports 21.82 s in MATLAB)")
+
+
+def bench_panda(steps: int = 5000, repeats: int = 0) -> None:
+    for experiment in ("panda-qp-lens-limit", "ur5-qp-outside"):
+        parts, problems = time_control_step(experiment, steps)
+        _print_parts(experiment, parts)
+        bench_solvers(problems, experiment)

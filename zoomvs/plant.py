@@ -31,6 +31,10 @@ class FreeCameraPlant:
     def camera_jacobian(self) -> np.ndarray:
         return self.J_cam
 
+    def set_state(self, X_WC: np.ndarray, f: float) -> None:
+        self.X_WC = np.array(X_WC, dtype=float)
+        self.f = float(f)
+
     def step(self, qdot: np.ndarray, f_next: float, dt: float) -> None:
         self.X_WC = integrate_body_twist(self.X_WC, self.J_cam @ qdot, dt)
         self.f = f_next
