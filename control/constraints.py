@@ -15,7 +15,7 @@ from .layout import Layout
 
 @dataclass(frozen=True)
 class VisibilityBarrier:
-    """Keep every point δ_min inside every image side: for h ∈ {u − δ, W − δ − u, v − δ, H − δ − v}
+    """Keep every point δ_min inside every image side: for h ∈ {u − δ, v − δ, W − δ − u, H − δ − v}
     (δ = δ_min + buffer),
     ḣ ≥ −α h − σ with ḣ = ∂h/∂q q̇ + ∂h/∂ln f ζ (∂p/∂q = J_p(ε̂) J_cam). Rows: −ḣ(x) − σ ≤ α h.
     The slack costs ρ σ + ½ ρ₂ σ² (an exact ℓ1 penalty: σ = 0 whenever the rows can be met)."""
@@ -33,20 +33,23 @@ class VisibilityBarrier:
             raise ConfigError(f"qp: visibility_alpha must be positive (got {self.alpha})")
 
     def margins(self, p: np.ndarray) -> np.ndarray:
-        """h of every (point, side), ordered (u − δ, W − δ − u, v − δ, H − δ − v) per point (4n,)."""
-        u, v = p[:, 0], p[:, 1]
+        """h of every (point, side), ordered (u − δ, v − δ, W − δ − u, H − δ − v) per point (4n,)."""
         d = self.delta_min + self.buffer
-        return np.stack((u - d, self.width - d - u, v - d, self.height - d - v), axis=1).ravel()
+        uv = p[:, :2]
+        h = np.empty((len(p), 4))
+        h[:, :2] = uv - d
+        h[:, 2:] = (np.array((self.width, self.height)) - d) - uv
+        return h.ravel()
 
     def rows(self, inp: StepInput, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
         n = len(inp.p)
-        rates = np.empty((2 * n, lay.nx))  # ṗ rows (u_i, v_i) as functions of x
-        rates[:, lay.qdot] = inp.J_p @ inp.J_cam
-        rates[:, lay.zeta] = inp.dp_dlnf
-        rates[:, lay.sigma] = 0.0
-        rates = rates.reshape(n, 2, lay.nx)
+        rates = np.empty((n, 2, lay.nx))  # ṗ = (u̇_i, v̇_i) as functions of x
+        rates[:, :, lay.qdot] = (inp.J_p @ inp.J_cam).reshape(n, 2, lay.nv)
+        rates[:, :, lay.zeta] = inp.dp_dlnf.reshape(n, 2)
+        rates[:, :, lay.sigma] = 0.0
         G = np.empty((n, 4, lay.nx))
-        G[:, 0], G[:, 1], G[:, 2], G[:, 3] = -rates[:, 0], rates[:, 0], -rates[:, 1], rates[:, 1]
+        np.negative(rates, out=G[:, :2])  # u − δ, v − δ:         −ṗ − σ ≤ α h
+        G[:, 2:] = rates  #                   W − δ − u, H − δ − v: +ṗ − σ ≤ α h
         G[:, :, lay.sigma] = -1.0
         return G.reshape(4 * n, lay.nx), self.alpha * self.margins(inp.p)
 
@@ -66,9 +69,10 @@ class JointLimits:
     gain: float = 0.5  #: β ∈ (0, 1]: the fraction of the remaining range one step may use
 
     def bounds(self, q: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        lb = np.maximum(-self.v_max, self.gain * (self.q_min - q) / dt)
-        ub = np.minimum(self.v_max, self.gain * (self.q_max - q) / dt)
-        return np.minimum(lb, 0.0), np.maximum(ub, 0.0)  # a joint already past a limit may only come back
+        k = self.gain / dt
+        lb = np.maximum(-self.v_max, k * (self.q_min - q))
+        ub = np.minimum(self.v_max, k * (self.q_max - q))
+        return np.minimum(lb, 0.0, out=lb), np.maximum(ub, 0.0, out=ub)  # past a limit: only come back
 
 
 @dataclass(frozen=True)

@@ -41,12 +41,13 @@ class QPController:
         c = np.zeros(lay.nx)
         for task in self.tasks:
             task.contribute(H, c, inp, lay)
-        lb = np.full(lay.nx, -np.inf)
-        ub = np.full(lay.nx, np.inf)
+        lb, ub = np.empty(lay.nx), np.empty(lay.nx)
         if self.joint_limits is not None and inp.q is not None:
             lb[lay.qdot], ub[lay.qdot] = self.joint_limits.bounds(inp.q, inp.dt)
+        else:
+            lb[lay.qdot], ub[lay.qdot] = -np.inf, np.inf
         lb[lay.zeta], ub[lay.zeta] = self.lens.bounds(inp.f, inp.dt)
-        lb[lay.sigma] = 0.0
+        lb[lay.sigma], ub[lay.sigma] = 0.0, np.inf
         if self.visibility is not None:
             G, h = self.visibility.rows(inp, lay)
             self.visibility.contribute(H, c, lay)

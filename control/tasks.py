@@ -28,9 +28,12 @@ class FeatureTask:
         A = np.empty((len(inp.s_tilde), lay.nv + 1))
         A[:, :lay.nv] = inp.J_s @ inp.J_cam
         A[:, lay.nv] = inp.f * inp.s_f
-        b = -self.gain * inp.s_tilde
-        H[:lay.nv + 1, :lay.nv + 1] += self.weight * (A.T @ A)
-        c[:lay.nv + 1] -= self.weight * (A.T @ b)
+        AtA, Atb = A.T @ A, A.T @ inp.s_tilde  # b = −λ s̃
+        if self.weight != 1.0:
+            AtA *= self.weight
+            Atb *= self.weight
+        H[:lay.nv + 1, :lay.nv + 1] += AtA
+        c[:lay.nv + 1] += self.gain * Atb
 
 
 @dataclass(frozen=True)
@@ -64,10 +67,14 @@ class DampingTask:
     mu_null: float = 1e-2
 
     def contribute(self, H: np.ndarray, c: np.ndarray, inp: StepInput, lay: Layout) -> None:
-        H[lay.qdot, lay.qdot] += self.mu * np.eye(lay.nv)
-        H[lay.zeta, lay.zeta] += self.mu_zoom
+        diagonal = H.reshape(-1)[::lay.nx + 1]  # a view on H's diagonal
+        diagonal[:lay.nv] += self.mu
+        diagonal[lay.zeta] += self.mu_zoom
         J = inp.J_cam
         if self.mu_null > 0 and lay.nv > J.shape[0]:
-            # N = I − Jᵀ (J Jᵀ)⁻¹ J (a tiny damping keeps the solve defined at singular configurations)
-            _, JJ_inv_J, _ = lapack.dposv(J @ J.T + 1e-9 * np.eye(J.shape[0]), J)
-            H[lay.qdot, lay.qdot] += self.mu_null * (np.eye(lay.nv) - J.T @ JJ_inv_J)
+            diagonal[:lay.nv] += self.mu_null
+            # μ_N N = μ_N (I − Jᵀ (J Jᵀ)⁻¹ J); a tiny damping keeps the solve defined at singularities
+            JJt = J @ J.T
+            JJt.reshape(-1)[::len(JJt) + 1] += 1e-9
+            _, JJ_inv_J, _ = lapack.dposv(JJt, J)
+            H[lay.qdot, lay.qdot] -= self.mu_null * (J.T @ JJ_inv_J)

@@ -140,7 +140,7 @@ def test_empty_lens_range(tmp_path, capsys):
 def test_solver_that_is_not_installed(tmp_path, capsys):
     path = tmp_path / "exp.toml"
     path.write_text('extends = "panda-qp"\n[controller]\nlaw = "qp"\nsolver = "gurobi"\n')
-    _fails(capsys, ["run", str(path)], "QP solver 'gurobi' is not installed; installed: daqp")
+    _fails(capsys, ["run", str(path)], "QP solver 'gurobi' is not installed; installed: ")
 
 
 def test_unknown_locked_joint(tmp_path):

@@ -48,7 +48,7 @@ def test_unknown_section_and_bad_value(tmp_path, capsys):
 
 
 def test_missing_experiment_lists_the_available_ones(capsys):
-    _fails_with(capsys, ["run", "paper-sim9"], "unknown experiment 'paper-sim9'; available: paper-sim1, paper-sim1-depth-noise, paper-sim1-literal")
+    _fails_with(capsys, ["run", "paper-sim9"], "unknown experiment 'paper-sim9'; available: panda-qp, panda-qp-joint-limit, panda-qp-lens-limit")
     _fails_with(capsys, ["run", "missing/file.toml"], "experiment file missing/file.toml does not exist")
 
 
@@ -96,7 +96,7 @@ def test_run_writes_log_report_and_figures(tmp_path, capsys):
     assert "outcome         timeout (FAILURE): time limit 3 s reached" in printed
     out = tmp_path / "out" / "short"
     figures = sorted(p.name for p in (out / "figures").glob("*.png"))
-    assert figures == ["depth.png", "feature_error.png", "image.png", "pose_error.png", "zoom.png"]
+    assert figures == ["depth.png", "feature_error.png", "image.png", "pose_error.png", "zoom.png", "zoom_rate.png"]
     assert "![image](figures/image.png)" in (out / "report.md").read_text()
     log, p_star, meta = load_run(out / "log.npz")
     assert len(log.t) == 301 and p_star.shape == (12, 2)

@@ -84,9 +84,24 @@ def test_visibility_rows_are_the_image_margins():
     G, h = controller.visibility.rows(inp, controller.layout(inp.J_cam.shape[1]))
     u, v = inp.p[0, 0], inp.p[0, 1]
     alpha, d = controller.visibility.alpha, controller.visibility.delta_min + controller.visibility.buffer
-    assert np.allclose(h[:4], alpha * np.array([u - d, 512 - d - u, v - d, 512 - d - v]))
+    assert np.allclose(h[:4], alpha * np.array([u - d, v - d, 512 - d - u, 512 - d - v]))
     nv = inp.J_cam.shape[1]
-    assert np.allclose(G[0, :nv], -(inp.J_p @ inp.J_cam)[0]) and G[0, nv] == -inp.dp_dlnf[0] and G[0, nv + 1] == -1.0
+    rates = inp.J_p @ inp.J_cam  # rows u̇_1, v̇_1, …
+    assert np.allclose(G[0, :nv], -rates[0]) and G[0, nv] == -inp.dp_dlnf[0] and G[0, nv + 1] == -1.0
+    assert np.allclose(G[1, :nv], -rates[1]) and np.allclose(G[2, :nv], rates[0]) and np.allclose(G[3, :nv], rates[1])
+    assert np.all(G[:, nv + 1] == -1.0)
+
+
+def test_damping_leaves_the_camera_motion_alone_in_the_null_space():
+    """μ_N ‖N q̇‖² with N the projector onto J_cam's null space: H's null-space part, nothing else."""
+    controller, (inp,) = _inputs()
+    lay = controller.layout(7)
+    task = DampingTask(0.0, 0.0, 1.0)
+    H, c = np.zeros((lay.nx, lay.nx)), np.zeros(lay.nx)
+    task.contribute(H, c, inp, lay)
+    N = H[:7, :7]
+    assert np.allclose(N @ N, N, atol=1e-7) and np.allclose(inp.J_cam @ N, 0.0, atol=1e-7)
+    assert np.linalg.matrix_rank(N, tol=1e-6) == 1  # a 7-joint arm has one redundant direction
 
 
 def test_joint_limits_bound_the_velocities():
