@@ -72,3 +72,20 @@ def test_report_shows_both_controllers_side_by_side(tmp_path, capsys):
     assert (out / "compare-pseudo-inverse" / "log.npz").is_file()
     names = sorted(p.name for p in (out / "figures").glob("*.png"))
     assert {"joints.png", "qp.png", "zoom_rate.png", "image.png"} <= set(names)
+
+
+def test_constraint_families_switch_off_by_configuration(tmp_path):
+    """Ablation switches: without its visibility rows the QP loses points like the pseudo-inverse law."""
+    path = tmp_path / "ablation.toml"
+    path.write_text('extends = "panda-qp-lens-limit"\n[controller]\nlaw = "qp"\nvisibility = false\n'
+                    'joint_limits = false\nzoom_weight = 0.0\ndamping_null = 0.0\n')
+    experiment = load_experiment(str(path))
+    controller = experiment.scenario.controller
+    assert controller.visibility is None and controller.joint_limits is None
+    assert [type(t).__name__ for t in controller.tasks] == ["FeatureTask", "DampingTask", "ZoomTask"]
+    assert controller.tasks[1].mu_null == 0.0 and controller.tasks[2].weight == 0.0
+    from zoomvs.metrics import summarize
+    from zoomvs.simulation import simulate
+
+    summary = summarize(simulate(experiment.scenario))
+    assert summary["time_outside_image_s"] > 1.0 and summary["slack_max"] == 0.0
