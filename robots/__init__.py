@@ -1,5 +1,4 @@
-"""Robot and eye-in-hand camera descriptions (TOML), installed as package data ``zoomvs.robots``.
+"""Robot + eye-in-hand camera descriptions (TOML), installed as package data ``zoomvs.robots``.
 
-The free-flying camera of the paper's simulations needs none; the Pinocchio arm plants (Panda, UR5)
-add their descriptions here.
+One file per robot; see :mod:`zoomvs.robot` for the format.
 """
