@@ -109,7 +109,7 @@ def _fails(capsys, argv, message):
 
 
 def test_unknown_robot_lists_the_known_ones(tmp_path, capsys):
-    _fails(capsys, ["run", _experiment_with_robot(tmp_path, "kuka")], "unknown robot 'kuka'; known robots: panda, ur5")
+    _fails(capsys, ["run", _experiment_with_robot(tmp_path, "kuka")], "unknown robot 'kuka'; known: panda, ur5")
 
 
 def test_urdf_that_does_not_exist_or_does_not_parse(tmp_path, capsys):

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import sys
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any, Callable
 
@@ -22,6 +21,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 from .camera import ZoomCamera
+from . import catalog
 from .arm import ArmPlant
 from .control import (DampingTask, FeatureTask, JointLimits, LensLimits, PseudoInverseController, QPController,
                       VisibilityBarrier, ZoomTask, check_solvers)
@@ -112,24 +112,16 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[Any, str], Any], Any]]] = {
 # ---------------------------------------------------------------- finding and reading files
 def experiments_dir() -> Path:
     """The folder of the shipped experiment files."""
-    return Path(str(resources.files("zoomvs.experiments")))
+    return catalog.folder("zoomvs.experiments")
 
 
 def available_experiments() -> list[str]:
-    return sorted(p.stem for p in experiments_dir().glob("*.toml"))
+    return catalog.names("zoomvs.experiments")
 
 
 def experiment_path(name_or_path: str) -> Path:
     """A shipped experiment by name, or any TOML file by path."""
-    path = Path(name_or_path)
-    if path.suffix == ".toml" or path.exists():
-        if not path.is_file():
-            raise ConfigError(f"experiment file {name_or_path} does not exist")
-        return path
-    shipped = experiments_dir() / f"{name_or_path}.toml"
-    if not shipped.is_file():
-        raise ConfigError(f"unknown experiment {name_or_path!r}; available: {', '.join(available_experiments())}")
-    return shipped
+    return catalog.locate(name_or_path, "zoomvs.experiments", "experiment")
 
 
 def _read(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, Any]:

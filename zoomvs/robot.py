@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import sys
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +21,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
+from . import catalog
 from .camera import ZoomCamera
 from .errors import ConfigError
 from .schema import REQUIRED, choice, number, string, string_list, validate, vector
@@ -76,24 +76,13 @@ class Robot:
         return q
 
 
-def robots_dir() -> Path:
-    return Path(str(resources.files("zoomvs.robots")))
-
-
 def available_robots() -> list[str]:
-    return sorted(p.stem for p in robots_dir().glob("*.toml"))
+    return catalog.names("zoomvs.robots")
 
 
 def robot_path(name_or_path: str) -> Path:
-    path = Path(name_or_path)
-    if path.suffix == ".toml" or path.exists():
-        if not path.is_file():
-            raise ConfigError(f"robot description {name_or_path} does not exist")
-        return path
-    shipped = robots_dir() / f"{name_or_path}.toml"
-    if not shipped.is_file():
-        raise ConfigError(f"unknown robot {name_or_path!r}; known robots: {', '.join(available_robots())}")
-    return shipped
+    """A shipped robot by name, or any robot TOML file by path."""
+    return catalog.locate(name_or_path, "zoomvs.robots", "robot")
 
 
 def _full_model(cfg: dict, path: Path) -> tuple[pin.Model, np.ndarray]:

@@ -1,0 +1,31 @@
+"""Shipped TOML files (experiments, robots) found by name, any other file by path."""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+from .errors import ConfigError
+
+
+def folder(package: str) -> Path:
+    """The installed folder of a data package such as ``zoomvs.experiments``."""
+    return Path(str(resources.files(package)))
+
+
+def names(package: str) -> list[str]:
+    return sorted(p.stem for p in folder(package).glob("*.toml"))
+
+
+def locate(name_or_path: str, package: str, what: str) -> Path:
+    """A TOML file given by path (``*.toml`` or an existing file) or by the name of a shipped one;
+    ``what`` names the kind in the messages ("experiment", "robot")."""
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise ConfigError(f"{what} file {name_or_path} does not exist")
+        return path
+    shipped = folder(package) / f"{name_or_path}.toml"
+    if not shipped.is_file():
+        raise ConfigError(f"unknown {what} {name_or_path!r}; known: {', '.join(names(package))}")
+    return shipped
