@@ -28,7 +28,11 @@ class RunLogError(ZoomvsError):
 
 def save_run(path: str | Path, run: Run, summary: dict[str, Any]) -> Path:
     path = Path(path)
+    robot = getattr(run.scenario.make_plant(), "robot", None)
+    plant = {"type": "free-camera"} if robot is None else {"type": "arm", "robot": robot.name, "robot_file": str(robot.path)}
     meta = {"format": FORMAT, "version": VERSION, "summary": summary, "camera": asdict(run.scenario.camera),
+            "plant": plant, "zoom": {"delta_min": getattr(run.scenario.zoom, "delta_min", None),
+                                     "delta_max": getattr(run.scenario.zoom, "delta_max", None)},
             "X_goal": run.scenario.X_goal.tolist(), "f_goal": run.scenario.f_goal,
             "points_W": run.scenario.points_W.tolist(), "dt": run.scenario.dt}
     arrays = {name: value for name, value in vars(run.log).items()}
