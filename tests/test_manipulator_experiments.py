@@ -28,7 +28,7 @@ def test_qp_converges_keeps_the_margin_and_the_joint_limits(name):
     recovered = int(np.argmax(run.log.delta >= delta_min))
     assert run.log.delta[recovered] >= delta_min
     assert np.all(run.log.delta[recovered:] >= delta_min), "a point re-entered the δ margin"
-    robot = run.scenario.make_plant().robot
+    robot = run.scenario.robot
     assert np.all(run.log.q >= robot.q_min) and np.all(run.log.q <= robot.q_max)
     assert np.all(np.abs(run.log.qdot) <= robot.v_max * (1 + 1e-9))
     assert summary["solver_failures"] == 0

@@ -309,7 +309,7 @@ def load_experiment(name_or_path: str, controller: str | None = None) -> Experim
         zoom=zoom, X_start=X_start, f_start=f_start, X_goal=X_goal, f_goal=f_goal,
         dt=run["dt"], t_max=run["t_max"], report_time=run["report_time"],
         tolerances=Tolerances(run["tol_features"], run["tol_translation"], run["tol_rotation"], run["stall_window"]),
-        description=cfg[""]["description"], settings=cfg)
+        description=cfg[""]["description"], settings=cfg, robot=robot, estimator=depth["estimator"])
     paper = cfg["paper"] if cfg["paper"]["label"] else None
     return Experiment(path.stem, path, scenario, cfg[""]["group"], paper, cfg[""]["compare"], robot)
 

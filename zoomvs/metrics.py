@@ -28,7 +28,7 @@ def summarize(run: Run) -> dict:
     delta_min = getattr(sc.zoom, "delta_min", None)
     k_report = int(round(sc.report_time / sc.dt))
     depth_err = np.abs(1.0 / log.eps_hat[-1] - 1.0 / log.eps_true[-1]) * 1e3
-    robot = getattr(sc.make_plant(), "robot", None)
+    robot = sc.robot
     joints = None
     if robot is not None:
         margin = np.minimum(log.q - robot.q_min, robot.q_max - log.q)  # (k, nq), < 0: outside the limits
@@ -40,7 +40,7 @@ def summarize(run: Run) -> dict:
         "name": sc.name,
         "controller": sc.controller.name,
         "space": sc.space.name,
-        "estimator": run.scenario.make_estimator().name,
+        "estimator": run.scenario.estimator,
         "zoom": sc.zoom.name,
         "dt": sc.dt,
         "outcome": run.outcome,

@@ -114,7 +114,7 @@ def plot_depth(run: Run, path: Path) -> Path:
         ax.plot(log.t, 1.0 / log.eps_hat[:, i], color=c, ls="--", lw=1.0)
     ax.plot([], [], "k-", lw=0.8, label="true Z")
     ax.plot([], [], "k--", label="estimated Ẑ")
-    ax.set_title(f"{run.scenario.name}: estimated vs true depth ({run.scenario.make_estimator().name})")
+    ax.set_title(f"{run.scenario.name}: estimated vs true depth ({run.scenario.estimator})")
     _finish(ax, "depth (m)", "t (s)")
     return _save(fig, path)
 
@@ -131,7 +131,7 @@ def plot_zoom_rate(run: Run, path: Path) -> Path:
 
 def plot_joints(run: Run, path: Path) -> Path:
     """Each joint's position as a fraction of its range: 0 and 1 are the URDF limits."""
-    robot = run.scenario.make_plant().robot
+    robot = run.scenario.robot
     log = run.log
     fig, ax = plt.subplots(figsize=(7, 4))
     span = robot.q_max - robot.q_min

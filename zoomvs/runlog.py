@@ -28,7 +28,7 @@ class RunLogError(ZoomvsError):
 
 def save_run(path: str | Path, run: Run, summary: dict[str, Any]) -> Path:
     path = Path(path)
-    robot = getattr(run.scenario.make_plant(), "robot", None)
+    robot = run.scenario.robot
     plant = {"type": "free-camera"} if robot is None else {"type": "arm", "robot": robot.name, "robot_file": str(robot.path)}
     meta = {"format": FORMAT, "version": VERSION, "summary": summary, "camera": asdict(run.scenario.camera),
             "plant": plant, "zoom": {"delta_min": getattr(run.scenario.zoom, "delta_min", None),

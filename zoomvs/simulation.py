@@ -1,6 +1,6 @@
 """The servo loop: it owns time and logging. One step (SPEC §4–6, DESIGN "data flow"):
 
-    plant (X_WC, f) ─project─▶ p ─space─▶ s, Ĵ(ε̂), W ─estimator─▶ ε̂ ─zoom─▶ ḟ ─law─▶ q̇ ─▶ plant
+    plant (X_WC, f) ─project─▶ p ─space─▶ s, Ĵ(ε̂), W ─estimator─▶ ε̂ ─controller─▶ (q̇, ḟ) ─▶ plant
 
 Success is judged on the true camera pose (a simulation knows it), never on ‖s̃‖ alone.
 """
@@ -63,6 +63,8 @@ class Scenario:
     report_time: float = 22.0  #: s, the paper's stated run time: the state there is reported too
     description: str = ""
     settings: dict | None = None  #: the validated experiment configuration, if built from a file
+    robot: object = None  #: the arm's Robot, None for a free camera
+    estimator: str = ""  #: name of the depth estimator make_estimator builds
 
     def desired_image(self) -> np.ndarray:
         return self.camera.project(points_in_frame(self.X_goal, self.points_W), self.f_goal)
