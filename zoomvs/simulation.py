@@ -150,8 +150,9 @@ def step_input(sc: Scenario, plant, obs: Observation, s_tilde: np.ndarray, eps_h
                      getattr(plant, "q", None), plant.f, sc.camera.border_distance(obs.p), sc.dt)
 
 
-def simulate(sc: Scenario) -> Run:
-    """Run one scenario to convergence, stall, failure or its time limit."""
+def simulate(sc: Scenario, on_step=None) -> Run:
+    """Run one scenario to convergence, stall, failure or its time limit. ``on_step(k, plant, p)`` is
+    called after every control step (a live view paces and draws from it)."""
     space, tol = sc.space, sc.tolerances
     p_star = sc.desired_image()
     space.validate(p_star, "desired")
@@ -211,6 +212,8 @@ def simulate(sc: Scenario) -> Run:
             message = (f"t = {k * dt:.2f} s: ‖s̃‖ = {err:.3g} has not improved by 1 % in {tol.stall_window:g} s "
                        f"(‖Ĵᵀs̃‖ = {log.gradient[k]:.3g})")
             break
+        if on_step is not None:
+            on_step(k, plant, p)
         prev = (lin.s, lin.regressor(twist[:3]), lin.J_R @ twist[3:] + lin.s_f * cmd.f_rate)
         plant.step(cmd.qdot, min(max(f + cmd.f_rate * dt, f_min), f_max), dt)
     wall = time.perf_counter() - start
