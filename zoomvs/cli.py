@@ -83,6 +83,17 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_replay(args: argparse.Namespace) -> int:
+    from .replay import write_replay
+
+    if args.html is None:
+        raise ZoomvsError("replay: only --html FILE is implemented (a standalone page); a live viewer is not yet")
+    replay = write_replay(args.log, args.html, fps=args.fps)
+    print(f"wrote {replay.path} ({replay.size / 1e6:.1f} MB, {replay.frames} frames at {replay.fps:g} fps); "
+          f"open it in a browser, add #t=SECONDS to the address to start paused there")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="zoomvs", description="Depth-adaptive zooming visual servoing.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -99,6 +110,11 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--steps", type=int, default=5000, help="control steps timed (default 5000)")
     bench.add_argument("--repeats", type=int, default=7, help="whole simulations timed (paper; default 7)")
     bench.set_defaults(func=cmd_bench)
+    replay = sub.add_parser("replay", help="replay a run log in meshcat: one HTML file that opens offline")
+    replay.add_argument("log", help="a run log (log.npz written by 'zoomvs run')")
+    replay.add_argument("--html", metavar="FILE", help="write the replay to this standalone HTML file")
+    replay.add_argument("--fps", type=float, default=25.0, help="animation frames per second of simulated time (default 25)")
+    replay.set_defaults(func=cmd_replay)
     return parser
 
 

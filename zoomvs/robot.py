@@ -49,6 +49,7 @@ class Robot:
     name: str
     description: str
     path: Path
+    spec: dict  #: the validated [model] section of the description
     model: pin.Model
     camera_frame: int  #: frame id of ``zoomvs_camera``
     camera: ZoomCamera
@@ -63,6 +64,12 @@ class Robot:
         data = self.model.createData()
         pin.framesForwardKinematics(self.model, data, q)
         return data.oMf[self.camera_frame].homogeneous.copy()
+
+    def visual_models(self) -> tuple[pin.Model, pin.GeometryModel]:
+        """A reduced model (without the camera frame) and its matching visual geometry, for drawing."""
+        full, q_ref, visual = _full_model(self.spec, self.path, visual=True)
+        locked = [full.getJointId(name) for name in self.spec["locked_joints"]]
+        return pin.buildReducedModel(full, visual, locked, q_ref) if locked else (full, visual)
 
     def check_configuration(self, q: np.ndarray, what: str) -> np.ndarray:
         q = np.asarray(q, dtype=float)
@@ -85,9 +92,9 @@ def robot_path(name_or_path: str) -> Path:
     return catalog.locate(name_or_path, "zoomvs.robots", "robot")
 
 
-def _full_model(cfg: dict, path: Path) -> tuple[pin.Model, np.ndarray]:
-    """The URDF model before reduction, and the reference configuration to lock joints at."""
-    spec = cfg["model"]
+def _full_model(spec: dict, path: Path, visual: bool = False) -> tuple[pin.Model, np.ndarray, pin.GeometryModel | None]:
+    """The URDF model before reduction, the reference configuration to lock joints at, and (if asked)
+    the visual geometry model (collision meshes are never loaded)."""
     if spec["source"] == "example-robot-data":
         if not spec["name"]:
             raise ConfigError(f"{path}: model.name is required with source = \"example-robot-data\"")
@@ -97,7 +104,7 @@ def _full_model(cfg: dict, path: Path) -> tuple[pin.Model, np.ndarray]:
             wrapper = example_robot_data.load(spec["name"])
         except Exception as exc:  # the loader raises plain ValueError/KeyError/RuntimeError
             raise ConfigError(f"{path}: example-robot-data cannot load {spec['name']!r}: {exc}") from None
-        return wrapper.model, np.asarray(wrapper.q0, dtype=float)
+        return wrapper.model, np.asarray(wrapper.q0, dtype=float), wrapper.visual_model if visual else None
     if not spec["urdf"]:
         raise ConfigError(f"{path}: model.urdf is required with source = \"urdf\"")
     urdf = Path(spec["urdf"])
@@ -105,11 +112,15 @@ def _full_model(cfg: dict, path: Path) -> tuple[pin.Model, np.ndarray]:
     if not urdf.is_file():
         raise ConfigError(f"{path}: model.urdf: the URDF file {urdf} does not exist")
     try:
-        model = pin.buildModelFromUrdf(str(urdf))
+        if visual:
+            package_dirs = [str(path.parent / d) for d in spec["package_dirs"]]
+            model, geometry = pin.buildModelsFromUrdf(str(urdf), package_dirs, geometry_types=pin.GeometryType.VISUAL)
+        else:
+            model, geometry = pin.buildModelFromUrdf(str(urdf)), None
     except Exception as exc:  # Pinocchio raises ValueError or RuntimeError with the parser's text
         message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ConfigError(f"{path}: model.urdf: {urdf} does not parse as a URDF ({message})") from None
-    return model, pin.neutral(model)
+        raise ConfigError(f"{path}: model.urdf: {urdf} does not parse as a URDF or its meshes do not load ({message})") from None
+    return model, pin.neutral(model), geometry
 
 
 def load_robot(name_or_path: str) -> Robot:
@@ -120,7 +131,7 @@ def load_robot(name_or_path: str) -> Robot:
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
     cfg = validate(data, path, SCHEMA)
-    full, q_ref = _full_model(cfg, path)
+    full, q_ref, _ = _full_model(cfg["model"], path)
 
     joint_names = list(full.names)[1:]
     locked = cfg["model"]["locked_joints"]
@@ -146,7 +157,7 @@ def load_robot(name_or_path: str) -> Robot:
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
 
-    robot = Robot(name=path.stem, description=cfg[""]["description"], path=path, model=model,
+    robot = Robot(name=path.stem, description=cfg[""]["description"], path=path, spec=cfg["model"], model=model,
                   camera_frame=camera_frame, camera=camera, f_rate_max=cam_cfg["f_rate_max_mm_s"] * 1e-3,
                   home=np.zeros(model.nq), q_min=model.lowerPositionLimit.copy(),
                   q_max=model.upperPositionLimit.copy(), v_max=model.velocityLimit.copy())

@@ -1,0 +1,369 @@
+"""A run log as one standalone HTML file: meshcat's viewer, the recorded scene and animation controls,
+and a camera-image panel, all embedded, so the file opens from disk with no server and no network.
+
+``write_replay(log, html)`` subsamples the log to ~25 frames per second of simulated time and embeds:
+
+- meshcat commands (msgpack, zlib, base64) that build the scene and then, last, its animation. Every
+  track sits on a group node, never on the ``<object>`` that meshcat replaces when an object is set:
+
+  ``/zoomvs/robot/<geometry>``     link geometry placement (arm logs; visual meshes only)
+  ``/zoomvs/camera``               camera pose X_WC: body, axes and ``frustum``
+  ``/zoomvs/camera/frustum``       scaled by f_goal/f across the optical axis: the opening follows f(t)
+  ``/zoomvs/points/<i>/inside``    visible while point i is in the image (green); ``outside`` (red)
+  ``/zoomvs/trail``, ``/zoomvs/goal``  static: the camera path, the goal camera pose and field of view
+
+- the per-frame pixels (0.1 px), focal lengths and times for the panel, which redraws the image border,
+  the δ_min margin, the desired points, each point's trajectory so far and the current points at the
+  viewer's animation time. ``#t=12.5`` (or ``?t=12.5``) in the URL opens the page paused at t = 12.5 s.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import re
+import struct
+import zlib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import meshcat
+import meshcat.geometry as mg
+import numpy as np
+import pinocchio as pin
+import umsgpack
+from meshcat.animation import Animation, AnimationFrameVisualizer
+from meshcat.commands import SetAnimation, SetObject, SetProperty, SetTransform
+from meshcat.path import Path as ScenePath
+
+from .camera import ZoomCamera
+from .errors import ConfigError, ZoomvsError
+from .files import atomic_write
+from .geometry import points_in_frame
+from .runlog import RunLogError, load_run
+from .simulation import RunLog
+
+DEFAULT_FPS = 25.0
+VIEWER_JS = Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js"
+GREEN, RED, ORANGE, YELLOW, GREY, DARK = 0x33DD66, 0xFF4444, 0xFFA500, 0xFFE14D, 0xB0B0B0, 0x303030
+META_KEYS = ("camera", "plant", "points_W", "X_goal", "f_goal", "zoom")
+
+
+class ReplayError(ZoomvsError):
+    """The replay page cannot be written."""
+
+
+@dataclass(frozen=True)
+class ReplayFile:
+    """What :func:`write_replay` wrote."""
+
+    path: Path
+    size: int  #: bytes
+    frames: int
+    fps: float
+
+
+@dataclass(frozen=True)
+class Recording:
+    """The run subsampled to ``fps`` frames per second of simulated time, and what the scene needs."""
+
+    t: np.ndarray
+    X_WC: np.ndarray  #: (frames, 4, 4)
+    f: np.ndarray
+    p: np.ndarray  #: (frames, n, 2)
+    p_star: np.ndarray
+    camera: ZoomCamera
+    meta: dict[str, Any]
+    fps: float
+    links: list[pin.GeometryObject]  #: the robot's visual geometry (none for a free camera)
+    link_poses: np.ndarray  #: (frames, len(links), 4, 4) their world placements
+
+    @property
+    def depth(self) -> float:
+        """Median depth of the target in the goal camera frame (m): the scale of the drawn camera."""
+        return float(np.median(points_in_frame(np.asarray(self.meta["X_goal"]), np.asarray(self.meta["points_W"]))[:, 2]))
+
+
+def write_replay(log_path: str | Path, html_path: str | Path, fps: float = DEFAULT_FPS) -> ReplayFile:
+    """Read a run log and write its standalone replay page atomically (no partial file on error)."""
+    if not (np.isfinite(fps) and fps > 0):
+        raise ConfigError(f"replay: --fps must be a positive number (got {fps:g})")
+    recording = record(log_path, fps)
+    html = replay_html(recording)
+    html_path = Path(html_path)
+    try:
+        with atomic_write(html_path, "w") as handle:
+            handle.write(html)
+    except OSError as exc:
+        raise ReplayError(f"replay: cannot write {html_path}: {exc.strerror or exc}") from None
+    return ReplayFile(html_path, html_path.stat().st_size, len(recording.t), fps)
+
+
+def record(log_path: str | Path, fps: float) -> Recording:
+    """Load and check a run log, and subsample it to ``fps`` frames per second of simulated time."""
+    log, p_star, meta = load_run(log_path)
+    _check_log(log, p_star, meta, Path(log_path))
+    index = frame_indices(log.t, fps)
+    camera = ZoomCamera(**{**meta["camera"], "f_range": tuple(meta["camera"]["f_range"])})
+    links, link_poses = [], np.zeros((len(index), 0, 4, 4))
+    if meta["plant"].get("type") == "arm":
+        model, visual = robot_visuals(meta["plant"], log.q.shape[1])
+        links, link_poses = list(visual.geometryObjects), link_placements(model, visual, log.q[index])
+    return Recording(t=log.t[index], X_WC=log.X_WC[index], f=log.f[index], p=log.p[index],
+                     p_star=np.asarray(p_star, dtype=float), camera=camera, meta=meta, fps=fps, links=links,
+                     link_poses=link_poses)
+
+
+def frame_indices(t: np.ndarray, fps: float) -> np.ndarray:
+    """Log rows nearest to the times t₀, t₀ + 1/fps, …, always with the first and the last row."""
+    wanted = np.arange(t[0], t[-1], 1.0 / fps)
+    index = np.clip(np.searchsorted(t, wanted), 0, len(t) - 1)
+    closer_before = (index > 0) & (np.abs(t[np.maximum(index - 1, 0)] - wanted) <= np.abs(t[index] - wanted))
+    index = np.where(closer_before, index - 1, index)
+    return np.unique(np.append(index, len(t) - 1))
+
+
+def _check_log(log: RunLog, p_star: np.ndarray, meta: dict[str, Any], path: Path) -> None:
+    """Raise :class:`RunLogError` if the log lacks what a replay draws or its arrays disagree."""
+    missing = [key for key in META_KEYS if key not in meta]
+    if missing:
+        raise RunLogError(f"{path}: run log metadata lacks {', '.join(missing)}")
+    k, n = len(log.t), len(meta["points_W"])
+    shapes = {"X_WC": (log.X_WC.shape, (k, 4, 4)), "f": (log.f.shape, (k,)), "p": (log.p.shape, (k, n, 2)),
+              "q": (log.q.shape[:1], (k,)), "p_star": (np.shape(p_star), (n, 2))}
+    bad = [f"{name} has shape {got}, expected {want}" for name, (got, want) in shapes.items() if tuple(got) != want]
+    if k == 0 or bad:
+        raise RunLogError(f"{path}: inconsistent run log ({'; '.join(bad) or 'no steps'})")
+    if meta["plant"].get("type") == "arm" and log.q.shape[1] == 0:
+        raise RunLogError(f"{path}: an arm run log without joint positions")
+
+
+# --- the page -------------------------------------------------------------------------------------------
+
+def replay_html(recording: Recording) -> str:
+    """The whole page: the template with the viewer bundle and the compressed scene and panel data."""
+    template = resources.files("zoomvs").joinpath("replay_page.html").read_text(encoding="utf-8")
+    summary = recording.meta.get("summary", {})
+    title = " · ".join(str(summary[key]) for key in ("name", "controller", "outcome") if key in summary)
+    fields = {
+        "TITLE": _html_text(f"zoomvs replay: {title}" if title else "zoomvs replay"),
+        "VIEWER_JS": VIEWER_JS.read_text(encoding="utf-8").replace("</script", "<\\/script"),
+        "SCENE": _compressed(b"".join(_framed(cmd) for cmd in scene_commands(recording))),
+        "ANIMATION": _compressed(_framed(animation_command(recording))),
+        "PANEL": _compressed(json.dumps(panel_data(recording), separators=(",", ":")).encode()),
+        "VIEW": json.dumps(view(recording)),
+    }
+    return re.sub(r"@@([A-Z_]+)@@", lambda match: fields[match[1]], template)
+
+
+def _html_text(text: str) -> str:
+    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+
+
+def _framed(command: dict[str, Any]) -> bytes:
+    """One meshcat command as msgpack (single-precision floats) behind its 4-byte little-endian length."""
+    packed = umsgpack.packb(command, force_float_precision="single")
+    return struct.pack("<I", len(packed)) + packed
+
+
+def _compressed(data: bytes) -> str:
+    """zlib then base64: the page inflates it with the browser's DecompressionStream("deflate")."""
+    return base64.b64encode(zlib.compress(data, 6)).decode("ascii")
+
+
+def panel_data(recording: Recording) -> dict[str, Any]:
+    """What the camera-image panel draws: per-frame times, f (mm) and pixels (×10, integers)."""
+    camera, zoom = recording.camera, recording.meta["zoom"]
+    pixels = np.round(recording.p * 10.0)
+    return {"t": np.round(recording.t, 4).tolist(), "f_mm": np.round(recording.f * 1e3, 3).tolist(),
+            "n": int(recording.p.shape[1]),
+            "p10": [None if not np.isfinite(v) else int(v) for v in pixels.reshape(-1)],
+            "p_star": np.round(recording.p_star, 1).tolist(), "width": camera.width, "height": camera.height,
+            "delta_min": zoom.get("delta_min")}
+
+
+def view(recording: Recording) -> dict[str, list[float]]:
+    """The browser camera: it looks at the centre of the scene's bounding box from the front left, above.
+    Coordinates are three.js world ones (y up): meshcat's (x, y, z) is three's (x, z, −y)."""
+    X_goal = np.asarray(recording.meta["X_goal"])
+    frustum = [X[:3, :3] @ c + X[:3, 3] for X, f in ((X_goal, recording.meta["f_goal"]), (recording.X_WC[0], recording.f[0]))
+               for c in frustum_corners(recording.camera, f, recording.depth)]
+    spots = np.vstack([recording.X_WC[:, :3, 3], np.asarray(recording.meta["points_W"]), X_goal[None, :3, 3],
+                       np.array(frustum), recording.link_poses[:, :, :3, 3].reshape(-1, 3)])
+    low, high = spots.min(axis=0), spots.max(axis=0)
+    centre, size = (low + high) / 2, max(float(np.linalg.norm(high - low)), 0.3)
+    eye = centre + 0.8 * size * np.array([0.55, -0.75, 0.45]) / np.linalg.norm([0.55, -0.75, 0.45])
+    return {"target": _three(centre), "position": _three(eye)}
+
+
+def _three(v: np.ndarray) -> list[float]:
+    return [float(v[0]), float(v[2]), float(-v[1])]
+
+
+# --- the meshcat scene ----------------------------------------------------------------------------------
+
+def _path(*parts: str | int) -> ScenePath:
+    return ScenePath(("zoomvs",) + tuple(str(p).replace("/", "_") for p in parts))
+
+
+def scene_commands(recording: Recording) -> list[dict[str, Any]]:
+    """Lowered meshcat commands that build the scene at the first frame (the animation comes after)."""
+    commands: list[Any] = []
+    for geometry, X_WG in zip(recording.links, recording.link_poses[0]):
+        commands += _link_commands(geometry, X_WG)
+    commands += _camera_commands(recording)
+    commands += _point_commands(recording)
+    trail = mg.PointsGeometry(recording.X_WC[:, :3, 3].T.astype(np.float32))
+    commands.append(SetObject(mg.Line(trail, mg.LineBasicMaterial(color=ORANGE)), path=_path("trail")))
+    return [command.lower() for command in commands]
+
+
+def _link_commands(geometry: pin.GeometryObject, X_WG: np.ndarray) -> list[Any]:
+    """One link geometry: its mesh under a statically scaled child, its placement on the parent node."""
+    node = _path("robot", geometry.name)
+    scale = np.diag(np.append(geometry.meshScale, 1.0))
+    return [SetObject(mesh_object(geometry), path=_path("robot", geometry.name, "mesh")),
+            SetTransform(scale, _path("robot", geometry.name, "mesh")), SetTransform(X_WG, node)]
+
+
+def _camera_commands(recording: Recording) -> list[Any]:
+    """Camera body, lens, axes and frustum at the first frame; the goal camera's axes and frustum."""
+    d, f_goal = recording.depth, float(recording.meta["f_goal"])
+    body = np.eye(4)
+    body[2, 3] = -0.06 * d
+    lens = np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0.02 * d], [0, 0, 0, 1]])  # cylinder y → optical axis z
+    frustum = frustum_lines(recording.camera, f_goal, d, YELLOW)
+    return [
+        SetObject(mg.Box([0.1 * d, 0.08 * d, 0.12 * d]), mg.MeshPhongMaterial(color=DARK), path=_path("camera", "body")),
+        SetTransform(body, _path("camera", "body")),
+        SetObject(mg.Cylinder(0.04 * d, 0.03 * d), mg.MeshPhongMaterial(color=0x101010), path=_path("camera", "lens")),
+        SetTransform(lens, _path("camera", "lens")),
+        SetObject(mg.triad(0.25 * d), path=_path("camera", "axes")),
+        SetObject(frustum, path=_path("camera", "frustum", "lines")),
+        SetTransform(np.diag([*frustum_scale(f_goal, recording.f[0]), 1.0]), _path("camera", "frustum")),
+        SetTransform(recording.X_WC[0], _path("camera")),
+        SetObject(mg.triad(0.3 * d), path=_path("goal", "axes")),
+        SetObject(frustum_lines(recording.camera, f_goal, d, GREY), path=_path("goal", "frustum")),
+        SetTransform(np.asarray(recording.meta["X_goal"]), _path("goal")),
+    ]
+
+
+def _point_commands(recording: Recording) -> list[Any]:
+    """Two spheres per target point, green and red, on nodes whose visibility the animation switches."""
+    radius = 0.015 * recording.depth
+    inside = recording.camera.inside(recording.p[0])
+    commands: list[Any] = []
+    for i, P in enumerate(np.asarray(recording.meta["points_W"])):
+        commands.append(SetTransform(_translation(P), _path("points", i)))
+        for state, color, shown in (("inside", GREEN, inside[i]), ("outside", RED, not inside[i])):
+            sphere = SetObject(mg.Sphere(radius), mg.MeshLambertMaterial(color=color), path=_path("points", i, state, "sphere"))
+            commands += [sphere, SetProperty("visible", bool(shown), _path("points", i, state))]
+    return commands
+
+
+def _translation(P: np.ndarray) -> np.ndarray:
+    X = np.eye(4)
+    X[:3, 3] = P
+    return X
+
+
+def frustum_corners(camera: ZoomCamera, f: float, depth: float) -> np.ndarray:
+    """The image corners back-projected at ``depth`` in the camera frame (4×3)."""
+    corners = np.array([[0.0, 0.0, 1.0], [camera.width, 0.0, 1.0], [camera.width, camera.height, 1.0], [0.0, camera.height, 1.0]])
+    return depth * np.linalg.solve(camera.intrinsics(f), corners.T).T
+
+
+def frustum_lines(camera: ZoomCamera, f: float, depth: float, color: int) -> mg.LineSegments:
+    """The pyramid from the optical centre to the image corners at ``depth`` (camera frame)."""
+    base = frustum_corners(camera, f, depth)
+    segments = [(np.zeros(3), c) for c in base] + [(base[i], base[(i + 1) % 4]) for i in range(4)]
+    vertices = np.array([v for segment in segments for v in segment], dtype=np.float32).T
+    return mg.LineSegments(mg.PointsGeometry(vertices), mg.LineBasicMaterial(color=color))
+
+
+def frustum_scale(f_ref: float, f: float) -> list[float]:
+    """K(f)⁻¹ scales as 1/f across the optical axis: the scale of the frustum drawn at f_ref, at f."""
+    return [f_ref / f, f_ref / f, 1.0]
+
+
+class DaeObject(mg.Object):
+    """A COLLADA mesh that keeps its own materials (meshcat's ``_meshfile_object``; the
+    ``DaeMeshGeometry`` route draws it in one colour)."""
+
+    def __init__(self, contents: str) -> None:
+        mg.SceneElement.__init__(self)
+        self.contents = contents
+
+    def lower(self) -> dict[str, Any]:
+        return {"metadata": {"version": 4.5, "type": "Object"}, "geometries": [], "materials": [],
+                "object": {"uuid": self.uuid, "type": "_meshfile_object", "format": "dae", "data": self.contents,
+                           "resources": {}, "matrix": list(np.eye(4).flatten())}}
+
+
+def mesh_object(geometry: pin.GeometryObject) -> mg.Object:
+    """The meshcat object of a visual geometry's mesh file (.dae with its materials, .stl, .obj)."""
+    path = Path(geometry.meshPath)
+    if not path.is_file():
+        raise ConfigError(f"replay: the mesh {path} of {geometry.name} does not exist")
+    suffix = path.suffix.lower()
+    if suffix == ".dae":
+        return DaeObject(path.read_text(encoding="utf-8"))
+    loaders = {".stl": mg.StlMeshGeometry.from_file, ".obj": mg.ObjMeshGeometry.from_file}
+    if suffix not in loaders:
+        raise ConfigError(f"replay: cannot draw {geometry.name}: mesh format {suffix or path.name!r} (use .dae, .stl or .obj)")
+    r, g, b, alpha = np.clip(geometry.meshColor, 0.0, 1.0)
+    color = (int(r * 255) << 16) | (int(g * 255) << 8) | int(b * 255)
+    return mg.Mesh(loaders[suffix](str(path)), mg.MeshPhongMaterial(color=color, opacity=float(alpha)))
+
+
+def robot_visuals(plant: dict[str, Any], nq: int) -> tuple[pin.Model, pin.GeometryModel]:
+    """The reduced model of the logged robot and its matching visual geometry (no collision meshes)."""
+    from .robot import load_robot
+
+    robot_file = plant.get("robot_file")
+    robot = load_robot(robot_file if robot_file and Path(robot_file).is_file() else plant["robot"])
+    model, visual = robot.visual_models()
+    if model.nq != nq:
+        raise ConfigError(f"replay: the robot {robot.name} has {model.nq} joints but the log has {nq}")
+    return model, visual
+
+
+def link_placements(model: pin.Model, visual: pin.GeometryModel, qs: np.ndarray) -> np.ndarray:
+    """World placements of every visual geometry at each configuration, (len(qs), ngeoms, 4, 4)."""
+    data, geometry_data = model.createData(), pin.GeometryData(visual)
+    out = np.empty((len(qs), visual.ngeoms, 4, 4))
+    for j, q in enumerate(qs):
+        pin.forwardKinematics(model, data, q)
+        pin.updateGeometryPlacements(model, data, visual, geometry_data)
+        out[j] = [placement.homogeneous for placement in geometry_data.oMg]
+    return out
+
+
+# --- the animation --------------------------------------------------------------------------------------
+
+def animation_command(recording: Recording) -> dict[str, Any]:
+    """SetAnimation with the tracks of the group nodes; key times in frames of ``fps`` = simulated time."""
+    animation = Animation(default_framerate=recording.fps)
+    keys = recording.t * recording.fps
+
+    def at(path: ScenePath, j: int) -> AnimationFrameVisualizer:
+        return AnimationFrameVisualizer(animation, path, float(keys[j]))
+
+    for g, geometry in enumerate(recording.links):
+        for j in range(len(keys)):
+            at(_path("robot", geometry.name), j).set_transform(recording.link_poses[j, g])
+    f_goal = float(recording.meta["f_goal"])
+    for j in range(len(keys)):
+        at(_path("camera"), j).set_transform(recording.X_WC[j])
+        at(_path("camera", "frustum"), j).set_property("scale", "vector3", frustum_scale(f_goal, recording.f[j]))
+    inside = np.array([recording.camera.inside(p) for p in recording.p])
+    last = len(keys) - 1
+    for i in range(inside.shape[1]):
+        changes = [0] + [j for j in range(1, len(keys)) if inside[j, i] != inside[j - 1, i]] + [last]
+        for j in sorted(set(changes)):
+            at(_path("points", i, "inside"), j).set_property("visible", "boolean", bool(inside[j, i]))
+            at(_path("points", i, "outside"), j).set_property("visible", "boolean", not inside[j, i])
+    # play: three.js applies only actions that have been started, even to seek; the page pauses at #t=…
+    return SetAnimation(animation, play=True, repetitions=1).lower()
