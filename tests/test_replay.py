@@ -274,9 +274,30 @@ def test_bad_logs_give_one_line_and_no_file(panda_log, tmp_path, capsys):
     assert not list(tmp_path.glob(".*.tmp"))
 
 
-def test_replay_needs_html_and_a_positive_fps(panda_log, tmp_path, capsys):
-    assert main(["replay", str(panda_log)]) == 2
-    assert "only --html FILE is implemented" in capsys.readouterr().err
+def test_live_replay_serves_on_loopback_until_sigterm(panda_log):
+    """``zoomvs replay LOG`` (no --html) serves the animated scene on 127.0.0.1 until stopped."""
+    import signal
+    import sys
+
+    from test_live import _gone, _listeners
+
+    process = subprocess.Popen([sys.executable, "-m", "zoomvs", "replay", str(panda_log)], stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True)
+    line = ""
+    for _ in range(50):
+        line = process.stdout.readline()
+        if "meshcat replay:" in line or not line:
+            break
+    match = re.search(r"http://127\.0\.0\.1:(\d+)/static/", line)
+    assert match, line
+    port = int(match.group(1))
+    assert _listeners(port) == {"127.0.0.1"}
+    process.send_signal(signal.SIGTERM)
+    assert process.wait(timeout=30) == 128 + signal.SIGTERM
+    assert _gone(port)
+
+
+def test_replay_needs_a_positive_fps(panda_log, tmp_path, capsys):
     assert main(["replay", str(panda_log), "--html", str(tmp_path / "r.html"), "--fps", "0"]) == 2
     assert "--fps must be a positive number" in capsys.readouterr().err
     assert not (tmp_path / "r.html").exists()

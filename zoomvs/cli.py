@@ -14,8 +14,10 @@ from .errors import ZoomvsError
 GROUPS = {"paper": "the paper's simulations 1–3 in every feature space, and the f0 = 20 mm stress start"}
 
 
-def _run_one(name: str, out_dir: Path, figures: bool, quiet: bool) -> tuple[dict, dict | None]:
-    """Run an experiment (and the controllers it compares with), write logs, report and figures."""
+def _run_one(name: str, out_dir: Path, figures: bool, quiet: bool, view: float | None = None,
+             replay: str | None = None) -> tuple[dict, dict | None]:
+    """Run an experiment (and the controllers it compares with), write logs, report and figures; with
+    ``view`` (a speed) show it live in meshcat, with ``replay`` write a standalone replay page."""
     from .config import load_experiment
     from .metrics import summarize
     from .report import side_by_side, summary_lines, write_figures, write_run_report
@@ -23,9 +25,22 @@ def _run_one(name: str, out_dir: Path, figures: bool, quiet: bool) -> tuple[dict
     from .simulation import simulate
 
     experiment = load_experiment(name)
-    run = simulate(experiment.scenario)
+    if view is None:
+        run = simulate(experiment.scenario)
+    else:
+        from .live import LiveView, raise_on_sigterm
+
+        raise_on_sigterm()
+        with LiveView(experiment.scenario, speed=view) as live:
+            run = simulate(experiment.scenario, on_step=live.on_step)
     summary = summarize(run)
     save_run(out_dir / "log.npz", run, summary)
+    if replay is not None:
+        from .replay import write_replay
+
+        page = write_replay(out_dir / "log.npz", replay)
+        if not quiet:
+            print(f"replay        {page.path} ({page.size / 1e6:.1f} MB): open it in a browser; add #t=SECONDS to start paused there")
     comparisons = []
     for other in experiment.compare:
         other_run = simulate(load_experiment(name, controller=other).scenario)
@@ -52,6 +67,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     from .report import comparison_table
 
     out = Path(args.out)
+    if args.experiment in GROUPS and (args.view or args.replay):
+        raise ZoomvsError(f"--view and --replay take one experiment, not the group {args.experiment!r}")
     if args.experiment in GROUPS:
         names = [n for n in available_experiments() if load_experiment(n).group == args.experiment]
         rows = [_run_one(n, out / args.experiment / n, not args.no_figures, args.quiet) for n in names]
@@ -62,7 +79,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"\nwrote {path}")
         return 0
     name = Path(args.experiment).stem
-    summary, _ = _run_one(args.experiment, out / name, not args.no_figures, args.quiet)
+    _run_one(args.experiment, out / name, not args.no_figures, args.quiet, view=args.speed if args.view else None,
+             replay=args.replay)
     return 0
 
 
@@ -87,7 +105,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from .replay import write_replay
 
     if args.html is None:
-        raise ZoomvsError("replay: only --html FILE is implemented (a standalone page); a live viewer is not yet")
+        from .live import serve_replay
+
+        serve_replay(args.log, fps=args.fps)
+        return 0
     replay = write_replay(args.log, args.html, fps=args.fps)
     print(f"wrote {replay.path} ({replay.size / 1e6:.1f} MB, {replay.frames} frames at {replay.fps:g} fps); "
           f"open it in a browser, add #t=SECONDS to the address to start paused there")
@@ -102,6 +123,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", default="runs", help="output folder (default: runs/)")
     run.add_argument("--no-figures", action="store_true", help="write the log only, no report or figures")
     run.add_argument("--quiet", action="store_true", help="do not print the run summaries")
+    run.add_argument("--view", action="store_true", help="show the run live in meshcat (served on 127.0.0.1)")
+    run.add_argument("--speed", type=float, default=1.0, help="live view pace, × real time (0: as fast as possible; default 1)")
+    run.add_argument("--replay", metavar="FILE", help="also write a standalone replay page (HTML) of the run")
     run.set_defaults(func=cmd_run)
     lst = sub.add_parser("list", help="list the shipped experiments")
     lst.set_defaults(func=cmd_list)
@@ -110,7 +134,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--steps", type=int, default=5000, help="control steps timed (default 5000)")
     bench.add_argument("--repeats", type=int, default=7, help="whole simulations timed (paper; default 7)")
     bench.set_defaults(func=cmd_bench)
-    replay = sub.add_parser("replay", help="replay a run log in meshcat: one HTML file that opens offline")
+    replay = sub.add_parser("replay", help="replay a run log in meshcat (served on 127.0.0.1), or as one HTML file that opens offline")
     replay.add_argument("log", help="a run log (log.npz written by 'zoomvs run')")
     replay.add_argument("--html", metavar="FILE", help="write the replay to this standalone HTML file")
     replay.add_argument("--fps", type=float, default=25.0, help="animation frames per second of simulated time (default 25)")

@@ -12,8 +12,12 @@ import os
 import signal
 import subprocess
 import sys
+import time
+
+import numpy as np
 
 from .errors import ZoomvsError
+from .geometry import points_in_frame
 
 
 class ViewerError(ZoomvsError):
@@ -60,3 +64,110 @@ def raise_on_sigterm() -> None:
         raise SystemExit(128 + signum)
 
     signal.signal(signal.SIGTERM, handler)
+
+
+class LiveView:
+    """Stream a run to meshcat while it is simulated, paced to ``speed`` × real time (0: as fast as it
+    goes). The scene is the replay's (:mod:`zoomvs.replay`): robot, camera body and frustum, target
+    points coloured inside/outside the image, the camera trail and the goal camera."""
+
+    def __init__(self, scenario, speed: float = 1.0, fps: float = 25.0) -> None:
+        if speed < 0:
+            raise ViewerError(f"--speed must be ≥ 0 (got {speed})")
+        self.scenario, self.speed, self.fps = scenario, speed, fps
+        self.every = max(1, int(round(1.0 / (fps * scenario.dt))))
+        self.server = MeshcatServer()
+        self.trail: list[np.ndarray] = []
+
+    def __enter__(self) -> "LiveView":
+        import meshcat
+
+        from .replay import Recording, link_placements, robot_visuals, scene_commands
+        from .runlog import scenario_meta
+
+        self.server.__enter__()
+        try:
+            self.vis = meshcat.Visualizer(zmq_url=self.server.zmq_url)
+            sc = self.scenario
+            plant = sc.make_plant()
+            meta = scenario_meta(sc)
+            self.model = self.visual = None
+            links, poses = [], np.zeros((1, 0, 4, 4))
+            if sc.robot is not None:
+                self.model, self.visual = robot_visuals(meta["plant"], sc.robot.model.nq)
+                links, poses = list(self.visual.geometryObjects), link_placements(self.model, self.visual, plant.q[None])
+            p0 = sc.camera.project(points_in_frame(plant.X_WC, sc.points_W), plant.f)[:, :2]
+            first = Recording(t=np.zeros(1), X_WC=plant.X_WC[None], f=np.array([plant.f]), p=p0[None],
+                              p_star=sc.desired_image()[:, :2], camera=sc.camera, meta=meta, fps=self.fps,
+                              links=links, link_poses=poses)
+            self.links = links
+            for command in scene_commands(first):
+                self.vis.window.send(_Lowered(command))
+        except BaseException:
+            self.server.close()
+            raise
+        print(f"meshcat live view: {self.server.web_url} (served on 127.0.0.1 until the command ends)", flush=True)
+        self.start = time.perf_counter()
+        return self
+
+    def on_step(self, k: int, plant, p: np.ndarray) -> None:
+        """Draw every ``every``-th step and sleep to keep the pace."""
+        if k % self.every:
+            return
+        import meshcat.geometry as mg
+        from meshcat.commands import SetObject, SetProperty, SetTransform
+
+        from .replay import ORANGE, _path, frustum_scale, link_placements
+
+        sc, send = self.scenario, self.vis.window.send
+        send(SetTransform(plant.X_WC, _path("camera")))
+        send(SetTransform(np.diag([*frustum_scale(sc.f_goal, plant.f), 1.0]), _path("camera", "frustum")))
+        if self.links:
+            for geometry, X in zip(self.links, link_placements(self.model, self.visual, plant.q[None])[0]):
+                send(SetTransform(X, _path("robot", geometry.name)))
+        for i, shown in enumerate(sc.camera.inside(p)):
+            send(SetProperty("visible", bool(shown), _path("points", i, "inside")))
+            send(SetProperty("visible", not shown, _path("points", i, "outside")))
+        self.trail.append(plant.X_WC[:3, 3].copy())
+        if len(self.trail) % max(1, int(self.fps)) == 0:
+            trail = mg.PointsGeometry(np.array(self.trail).T.astype(np.float32))
+            send(SetObject(mg.Line(trail, mg.LineBasicMaterial(color=ORANGE)), path=_path("trail")))
+        if self.speed > 0:
+            ahead = k * sc.dt / self.speed - (time.perf_counter() - self.start)
+            if ahead > 0:
+                time.sleep(ahead)
+
+    def __exit__(self, *exc) -> None:
+        self.server.close()
+
+
+class _Lowered:
+    """A command already lowered to its dict (meshcat's window.send wants an object with lower())."""
+
+    def __init__(self, command: dict) -> None:
+        self.command = command
+
+    def lower(self) -> dict:
+        return self.command
+
+
+def serve_replay(log_path: str, fps: float = 25.0) -> None:
+    """Play a run log in meshcat with its animation controls (play, pause, scrub), on a loopback-only
+    server, until Ctrl-C or SIGTERM."""
+    import meshcat
+
+    from .replay import animation_command, record, scene_commands
+
+    recording = record(log_path, fps)  # checks the log before any server starts
+    raise_on_sigterm()
+    with MeshcatServer() as server:
+        vis = meshcat.Visualizer(zmq_url=server.zmq_url)
+        for command in scene_commands(recording):
+            vis.window.send(_Lowered(command))
+        vis.window.send(_Lowered(animation_command(recording)))
+        print(f"meshcat replay: {server.web_url} (served on 127.0.0.1; Ctrl-C to stop)", flush=True)
+        try:
+            while server.process.poll() is None:
+                time.sleep(0.5)
+        except KeyboardInterrupt:
+            pass

@@ -16,7 +16,7 @@ import numpy as np
 
 from .errors import ZoomvsError
 from .files import atomic_write
-from .simulation import Run, RunLog
+from .simulation import Run, RunLog, Scenario
 
 FORMAT = "zoomvs-run-log"
 VERSION = 1
@@ -26,15 +26,17 @@ class RunLogError(ZoomvsError):
     """A file is not a readable zoomvs run log."""
 
 
+def scenario_meta(sc: Scenario) -> dict[str, Any]:
+    """What a viewer needs of a scenario besides the per-step arrays (JSON-ready)."""
+    plant = {"type": "free-camera"} if sc.robot is None else {"type": "arm", "robot": sc.robot.name, "robot_file": str(sc.robot.path)}
+    return {"camera": asdict(sc.camera), "plant": plant,
+            "zoom": {"delta_min": getattr(sc.zoom, "delta_min", None), "delta_max": getattr(sc.zoom, "delta_max", None)},
+            "X_goal": sc.X_goal.tolist(), "f_goal": sc.f_goal, "points_W": sc.points_W.tolist(), "dt": sc.dt}
+
+
 def save_run(path: str | Path, run: Run, summary: dict[str, Any]) -> Path:
     path = Path(path)
-    robot = run.scenario.robot
-    plant = {"type": "free-camera"} if robot is None else {"type": "arm", "robot": robot.name, "robot_file": str(robot.path)}
-    meta = {"format": FORMAT, "version": VERSION, "summary": summary, "camera": asdict(run.scenario.camera),
-            "plant": plant, "zoom": {"delta_min": getattr(run.scenario.zoom, "delta_min", None),
-                                     "delta_max": getattr(run.scenario.zoom, "delta_max", None)},
-            "X_goal": run.scenario.X_goal.tolist(), "f_goal": run.scenario.f_goal,
-            "points_W": run.scenario.points_W.tolist(), "dt": run.scenario.dt}
+    meta = {"format": FORMAT, "version": VERSION, "summary": summary, **scenario_meta(run.scenario)}
     arrays = {name: value for name, value in vars(run.log).items()}
     with atomic_write(path) as handle:
         np.savez_compressed(handle, meta=np.array(json.dumps(meta, default=_jsonable)), p_star=run.p_star, **arrays)
