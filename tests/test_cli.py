@@ -96,7 +96,8 @@ def test_run_writes_log_report_and_figures(tmp_path, capsys):
     assert "outcome         timeout (FAILURE): time limit 3 s reached" in printed
     out = tmp_path / "out" / "short"
     figures = sorted(p.name for p in (out / "figures").glob("*.png"))
-    assert figures == ["depth.png", "feature_error.png", "image.png", "pose_error.png", "zoom.png", "zoom_rate.png"]
+    assert figures == ["camera_frames.png", "depth.png", "feature_error.png", "image.png", "pose_error.png", "zoom.png",
+                       "zoom_rate.png"]
     assert "![image](figures/image.png)" in (out / "report.md").read_text()
     log, p_star, meta = load_run(out / "log.npz")
     assert len(log.t) == 301 and p_star.shape == (12, 2)

@@ -119,6 +119,33 @@ def plot_depth(run: Run, path: Path) -> Path:
     return _save(fig, path)
 
 
+def plot_camera_frames(run: Run, path: Path, count: int = 6) -> Path:
+    """The camera image at ``count`` times of the run, spaced geometrically (the start moves fastest):
+    border, δ_min margin, desired points, each point's trajectory so far and the current points (green
+    inside the image, red outside)."""
+    cam, log = run.scenario.camera, run.log
+    last = len(log.t) - 1
+    frames = np.unique(np.r_[0, np.geomspace(min(50, last) or 1, max(last, 1), count - 1)].round().astype(int))
+    fig, axes = plt.subplots(1, len(frames), figsize=(2.6 * len(frames), 2.9))
+    margin = getattr(run.scenario.zoom, "delta_min", None)
+    for ax, k in zip(np.atleast_1d(axes), frames):
+        ax.add_patch(Rectangle((0, 0), cam.width, cam.height, fill=False, color="k", lw=1.2))
+        if margin is not None:
+            ax.add_patch(Rectangle((margin, margin), cam.width - 2 * margin, cam.height - 2 * margin, fill=False, ls="--", color="gray"))
+        ax.plot(log.p[:k + 1, :, 0], log.p[:k + 1, :, 1], color="tab:blue", lw=0.6)
+        ax.plot(run.p_star[:, 0], run.p_star[:, 1], "*", color="tab:red", ms=6)
+        inside = cam.inside(np.c_[log.p[k], np.ones(len(log.p[k]))])
+        ax.plot(log.p[k, inside, 0], log.p[k, inside, 1], "o", color="tab:green", ms=4)
+        ax.plot(log.p[k, ~inside, 0], log.p[k, ~inside, 1], "o", color="tab:red", ms=4)
+        ax.set_xlim(-60, cam.width + 60)
+        ax.set_ylim(cam.height + 60, -60)
+        ax.set_aspect("equal")
+        ax.axis("off")
+        ax.set_title(f"t = {log.t[k]:.1f} s, f = {log.f[k] * 1e3:.1f} mm", fontsize=8)
+    fig.suptitle(f"{run.scenario.name}: the camera image ({run.scenario.controller.name})", fontsize=9)
+    return _save(fig, path)
+
+
 def plot_zoom_rate(run: Run, path: Path) -> Path:
     log = run.log
     fig, ax = plt.subplots(figsize=(7, 3.2))
@@ -160,8 +187,8 @@ def plot_qp(run: Run, path: Path) -> Path:
     return _save(fig, path)
 
 
-FIGURES = {"image": plot_image, "pose_error": plot_pose_error, "feature_error": plot_feature_error,
-           "zoom": plot_zoom, "zoom_rate": plot_zoom_rate, "depth": plot_depth}
+FIGURES = {"image": plot_image, "camera_frames": plot_camera_frames, "pose_error": plot_pose_error,
+           "feature_error": plot_feature_error, "zoom": plot_zoom, "zoom_rate": plot_zoom_rate, "depth": plot_depth}
 
 
 def figures_for(run: Run) -> dict:
