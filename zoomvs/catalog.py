@@ -8,16 +8,16 @@ from pathlib import Path
 from .errors import ConfigError
 
 
-def folder(package: str) -> Path:
-    """The installed folder of a data package such as ``zoomvs.experiments``."""
-    return Path(str(resources.files(package)))
+def folder(package: str, sub: str = "") -> Path:
+    """The installed folder of a data package such as ``zoomvs.experiments`` (or its ``sub`` folder)."""
+    return Path(str(resources.files(package))) / sub
 
 
-def names(package: str) -> list[str]:
-    return sorted(p.stem for p in folder(package).glob("*.toml"))
+def names(package: str, sub: str = "") -> list[str]:
+    return sorted(p.stem for p in folder(package, sub).glob("*.toml"))
 
 
-def locate(name_or_path: str, package: str, what: str) -> Path:
+def locate(name_or_path: str, package: str, what: str, sub: str = "") -> Path:
     """A TOML file given by path (``*.toml`` or an existing file) or by the name of a shipped one;
     ``what`` names the kind in the messages ("experiment", "robot")."""
     path = Path(name_or_path)
@@ -25,7 +25,7 @@ def locate(name_or_path: str, package: str, what: str) -> Path:
         if not path.is_file():
             raise ConfigError(f"{what} file {name_or_path} does not exist")
         return path
-    shipped = folder(package) / f"{name_or_path}.toml"
+    shipped = folder(package, sub) / f"{name_or_path}.toml"
     if not shipped.is_file():
-        raise ConfigError(f"unknown {what} {name_or_path!r}; known: {', '.join(names(package))}")
+        raise ConfigError(f"unknown {what} {name_or_path!r}; known: {', '.join(names(package, sub))}")
     return shipped

@@ -6,6 +6,7 @@ Every error that bad input can cause is printed as one line ``zoomvs: error: …
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -115,6 +116,28 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import InlineExecutor, dask_executor, load_sweep, run_sweep, summary_table, write_outputs
+
+    sweep = load_sweep(args.sweep, count=args.starts)
+    out = Path(args.out) / sweep.name
+    if args.scheduler:
+        executor = dask_executor(args.scheduler)
+    elif args.workers == 1:
+        executor = InlineExecutor()
+    else:
+        from concurrent.futures import ProcessPoolExecutor
+
+        executor = ProcessPoolExecutor(max_workers=args.workers or os.cpu_count())
+    print(f"sweep {sweep.name}: {len(sweep.variants)} variants × {len(sweep.starts)} starts → {out}", flush=True)
+    with executor:
+        rows = run_sweep(sweep, executor, out, progress=not args.quiet)
+    write_outputs(sweep, rows, out)
+    print(summary_table(rows))
+    print(f"wrote {out / 'runs.csv'}, {out / 'summary.md'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="zoomvs", description="Depth-adaptive zooming visual servoing.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -134,6 +157,14 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--steps", type=int, default=5000, help="control steps timed (default 5000)")
     bench.add_argument("--repeats", type=int, default=7, help="whole simulations timed (paper; default 7)")
     bench.set_defaults(func=cmd_bench)
+    sweep = sub.add_parser("sweep", help="run an ablation sweep on all cores or on a Dask cluster (resumable)")
+    sweep.add_argument("sweep", help="a shipped sweep name or a sweep TOML path")
+    sweep.add_argument("--workers", type=int, default=0, help="local processes (default: all cores; 1 runs inline)")
+    sweep.add_argument("--scheduler", metavar="ADDRESS", help="run on the Dask distributed scheduler at ADDRESS")
+    sweep.add_argument("--starts", type=int, help="override the number of starts per variant")
+    sweep.add_argument("--out", default="runs/sweeps", help="output folder (default runs/sweeps/)")
+    sweep.add_argument("--quiet", action="store_true", help="no progress bar")
+    sweep.set_defaults(func=cmd_sweep)
     replay = sub.add_parser("replay", help="replay a run log in meshcat (served on 127.0.0.1), or as one HTML file that opens offline")
     replay.add_argument("log", help="a run log (log.npz written by 'zoomvs run')")
     replay.add_argument("--html", metavar="FILE", help="write the replay to this standalone HTML file")

@@ -246,11 +246,15 @@ def _controller(cfg: dict, law: str, camera: ZoomCamera, f_rate_max: float, zoom
                         joint_limits=limits, solvers=solvers)
 
 
-def load_experiment(name_or_path: str, controller: str | None = None) -> Experiment:
+def load_experiment(name_or_path: str, controller: str | None = None,
+                    overrides: dict[str, dict[str, Any]] | None = None) -> Experiment:
     """Read, validate and build an experiment; every bad input raises a :class:`ZoomvsError`.
-    ``controller`` replaces the file's controller law (to run a comparison)."""
+    ``controller`` replaces the file's controller law (to run a comparison); ``overrides`` (section ->
+    key -> value, as in the file; None removes a key) replace keys before validation (sweeps use it)."""
     path = experiment_path(name_or_path)
     raw = _read(path)
+    for section, values in (overrides or {}).items():  # a None value removes the key
+        raw[section] = {k: v for k, v in {**raw.get(section, {}), **values}.items() if v is not None}
     cfg = validate(raw, path, SCHEMA)
     run, plant_cfg = cfg["run"], cfg["plant"]
     robot = None

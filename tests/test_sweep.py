@@ -1,0 +1,114 @@
+"""Ablation sweeps: deterministic on any executor, resumable after a killed driver, clear errors."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import pytest
+
+from zoomvs.cli import main
+from zoomvs.errors import ConfigError
+from zoomvs.sweep import InlineExecutor, load_sweep, run_sweep, wilson
+
+SMALL = """base = "panda-qp-lens-limit"
+[factors]
+controller = ["pseudo-inverse", "qp"]
+[starts]
+count = COUNT
+seed = 2
+rotvec_min = [-0.05, -0.05, -1.0]
+rotvec_max = [0.05, 0.05, 1.0]
+position_min = [-0.02, -0.02, -0.03]
+position_max = [0.02, 0.02, 0.01]
+f_mm = [20.0, 22.0]
+[run]
+t_max = T_MAX
+"""
+
+
+def _sweep_file(tmp_path, count=2, t_max=1.0, name="small.toml"):
+    path = tmp_path / name
+    path.write_text(SMALL.replace("COUNT", str(count)).replace("T_MAX", str(t_max)))
+    return path
+
+
+def _table(rows):
+    return [{k: v for k, v in row.items() if k != "wall_s"} for row in rows]
+
+
+def test_identical_results_inline_on_processes_and_on_dask(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    sweep = load_sweep(_sweep_file(tmp_path))
+    inline = run_sweep(sweep, InlineExecutor(), tmp_path / "inline", progress=False)
+    with ProcessPoolExecutor(2) as pool:
+        processes = run_sweep(sweep, pool, tmp_path / "processes", progress=False)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None,
+                                  processes=True) as cluster, distributed.Client(cluster) as client:
+        dask = run_sweep(sweep, client.get_executor(), tmp_path / "dask", progress=False)
+    assert len(inline) == 4
+    assert _table(inline) == _table(processes) == _table(dask)
+
+
+def test_a_killed_sweep_resumes_without_loss_or_duplicates(tmp_path):
+    path = _sweep_file(tmp_path, count=6, t_max=2.0)
+    out = tmp_path / "out"
+    driver = subprocess.Popen([sys.executable, "-m", "zoomvs", "sweep", str(path), "--workers", "1", "--quiet",
+                               "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    store = out / "small" / "results.jsonl"
+    deadline = time.time() + 120
+    while time.time() < deadline and (not store.exists() or len(store.read_text().splitlines()) < 4):
+        time.sleep(0.05)
+    driver.send_signal(signal.SIGKILL)
+    driver.wait()
+    done_before = len(store.read_text().splitlines()) - 1
+    assert 3 <= done_before < 12, "the driver was not killed part-way"
+    assert main(["sweep", str(path), "--workers", "1", "--quiet", "--out", str(out)]) == 0
+    rows = [json.loads(line) for line in store.read_text().splitlines()[1:] if line.strip()]
+    keys = [(r["variant"], r["start"]) for r in rows]
+    assert len(keys) == len(set(keys)) == 12
+    fresh = run_sweep(load_sweep(path), InlineExecutor(), tmp_path / "fresh", progress=False)
+    resumed = sorted(rows, key=lambda r: (r["variant"], r["start"]))
+    assert _table(resumed) == _table(fresh)
+
+
+def test_bad_sweeps_are_refused_with_one_message(tmp_path, capsys):
+    def fails(text, message):
+        path = tmp_path / "bad.toml"
+        path.write_text(text)
+        assert main(["sweep", str(path), "--out", str(tmp_path / "o")]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("zoomvs: error: ") and message in err, err
+
+    good = SMALL.replace("COUNT", "2").replace("T_MAX", "1.0")
+    fails(good.replace('controller = ["pseudo-inverse", "qp"]', 'controller = ["pid"]'),
+          "factors.controller: value 'pid' does not exist; allowed: pseudo-inverse, qp")
+    fails(good.replace('controller = ["pseudo-inverse", "qp"]', "controller = []"), "factors.controller must be a non-empty list")
+    fails(good.replace("f_mm = [20.0, 22.0]", "f_mm = [22.0, 20.0]"), "the start distribution cannot be sampled: starts.f_mm min > max")
+    fails(good.replace("rotvec_min = [-0.05, -0.05, -1.0]", "rotvec_min = [-0.05, -0.05, 2.0]"),
+          "the start distribution cannot be sampled: starts.rotvec_min > starts.rotvec_max")
+
+
+def test_a_store_of_another_definition_is_not_mixed(tmp_path, capsys):
+    path = _sweep_file(tmp_path, count=1)
+    assert main(["sweep", str(path), "--workers", "1", "--quiet", "--out", str(tmp_path / "o")]) == 0
+    path.write_text(path.read_text().replace("seed = 2", "seed = 3"))
+    assert main(["sweep", str(path), "--workers", "1", "--quiet", "--out", str(tmp_path / "o")]) == 2
+    assert "was written by a different definition of sweep 'small'; refusing to mix results" in capsys.readouterr().err
+
+
+def test_an_unreachable_scheduler_fails_fast(tmp_path, capsys):
+    pytest.importorskip("distributed")
+    start = time.time()
+    assert main(["sweep", str(_sweep_file(tmp_path)), "--scheduler", "tcp://127.0.0.1:9", "--out", str(tmp_path / "o")]) == 2
+    assert "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in capsys.readouterr().err
+    assert time.time() - start < 30
+
+
+def test_wilson_interval():
+    lo, hi = wilson(50, 100)
+    assert lo == pytest.approx(0.404, abs=1e-3) and hi == pytest.approx(0.596, abs=1e-3)
+    with pytest.raises(ConfigError):
+        load_sweep("no-such-sweep")

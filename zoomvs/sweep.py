@@ -1,0 +1,306 @@
+"""Monte-Carlo ablation sweeps: every (variant, start) of a sweep definition, on any
+``concurrent.futures.Executor`` (inline, local processes, or a Dask cluster's executor).
+
+A sweep file (TOML) names a base experiment, factors (each a list of values; the variants are their
+cartesian product) and a seeded start distribution (relative start poses and initial focal lengths,
+identical across variants: the comparison is paired). Each finished run is appended as one JSON line to
+the sweep's results store (``results.jsonl``, written with a single O_APPEND write and fsync), so an
+interrupted sweep restarted with the same definition skips what is done and loses nothing.
+
+Success is defined once, by :data:`SUCCESS`, here and in the report.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import os
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, as_completed, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+from .errors import ConfigError, ZoomvsError
+from .schema import REQUIRED, integer, number, string, validate, vector
+
+#: factor name -> value -> experiment overrides (section -> key -> value)
+FACTORS: dict[str, dict[Any, dict[str, dict[str, Any]]]] = {
+    "controller": {"pseudo-inverse": {"controller": {"law": "pseudo-inverse"}}, "qp": {"controller": {"law": "qp"}}},
+    "zoom": {"fixed": {"zoom": {"policy": "fixed"}},
+             "rule": {"zoom": {"policy": "rule"}, "controller": {"zoom_reference": "rule"}},
+             "qp-resolution": {"zoom": {"policy": "rule"}, "controller": {"zoom_reference": "resolution"}}},
+    "visibility": {True: {"controller": {"visibility": True}}, False: {"controller": {"visibility": False}}},
+    "joint_limits": {True: {"controller": {"joint_limits": True}}, False: {"controller": {"joint_limits": False}}},
+    "depth": {name: {"depth": {"estimator": name}} for name in ("fixed", "adaptive", "true")},
+    "space": {name: {"features": {"space": name}} for name in ("three-point", "three-point-angle", "moment", "pixel")},
+}
+
+SCHEMA = {
+    "": {"description": (string, ""), "base": (string, REQUIRED)},
+    "factors": {name: (lambda value, where: value, None) for name in FACTORS},
+    "starts": {"count": (integer(), REQUIRED), "seed": (integer(), 0), "rotvec_min": (vector(3), REQUIRED),
+               "rotvec_max": (vector(3), REQUIRED), "position_min": (vector(3), REQUIRED),
+               "position_max": (vector(3), REQUIRED), "f_mm": (vector(2, positive=True), REQUIRED)},
+    "run": {"t_max": (number(positive=True), None)},
+}
+
+SUCCESS = ("a run succeeds when it converged (the true camera pose within tolerance) within its time limit, "
+           "no point was ever outside the image, and no joint left its limits")
+
+COLUMNS = ("variant", "start", "seed", "success", "outcome", "message", "err_translation_mm", "err_rotation_rad",
+           "time_s", "min_delta_px", "time_outside_image_s", "time_outside_margin_s", "joint_limit_steps",
+           "final_f_mm", "slack_time_s", "solver_failures", "wall_s")
+
+
+@dataclass(frozen=True)
+class Sweep:
+    name: str
+    path: Path
+    base: str
+    factors: dict[str, list]
+    starts: list[dict[str, Any]]  #: one dict of start overrides per start id
+    t_max: float | None
+    digest: str  #: hash of the definition: a results store belongs to one definition
+
+    @property
+    def variants(self) -> list[dict[str, Any]]:
+        names = list(self.factors)
+        return [dict(zip(names, values)) for values in itertools.product(*(self.factors[n] for n in names))]
+
+    def tasks(self) -> list[tuple[str, dict[str, Any], int]]:
+        return [(variant_name(v), v, s) for v in self.variants for s in range(len(self.starts))]
+
+
+def variant_name(variant: dict[str, Any]) -> str:
+    return ",".join(f"{k}={json.dumps(v) if isinstance(v, bool) else v}" for k, v in variant.items())
+
+
+def load_sweep(path: str | Path, count: int | None = None) -> Sweep:
+    """Read and validate a sweep file; ``count`` overrides the number of starts."""
+    from .catalog import locate
+
+    path = locate(str(path), "zoomvs.experiments", "sweep", sub="sweeps")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    cfg = validate(data, path, SCHEMA)
+    factors = {}
+    for name, values in data.get("factors", {}).items():
+        if not isinstance(values, list) or not values:
+            raise ConfigError(f"{path}: factors.{name} must be a non-empty list of values")
+        allowed = list(FACTORS[name])
+        for value in values:
+            if value not in allowed:
+                raise ConfigError(f"{path}: factors.{name}: value {value!r} does not exist; allowed: {', '.join(map(str, allowed))}")
+        factors[name] = values
+    if not factors:
+        raise ConfigError(f"{path}: [factors] is empty; give at least one factor ({', '.join(FACTORS)})")
+    st = cfg["starts"]
+    n = count if count is not None else st["count"]
+    if n < 1:
+        raise ConfigError(f"{path}: starts.count must be at least 1 (got {n})")
+    for low, high in (("rotvec_min", "rotvec_max"), ("position_min", "position_max")):
+        if np.any(st[low] > st[high]):
+            raise ConfigError(f"{path}: the start distribution cannot be sampled: starts.{low} > starts.{high} ({st[low].tolist()} > {st[high].tolist()})")
+    if st["f_mm"][0] > st["f_mm"][1]:
+        raise ConfigError(f"{path}: the start distribution cannot be sampled: starts.f_mm min > max ({st['f_mm'].tolist()})")
+    rng = np.random.default_rng(st["seed"])
+    starts = [{"start": {"rotvec": rng.uniform(st["rotvec_min"], st["rotvec_max"]).round(9).tolist(),
+                         "goal_position_in_camera": rng.uniform(st["position_min"], st["position_max"]).round(9).tolist(),
+                         "f_mm": float(np.round(rng.uniform(*st["f_mm"]), 6)), "q": None}} for _ in range(n)]
+    definition = json.dumps({"base": cfg[""]["base"], "factors": factors, "starts": starts, "t_max": cfg["run"]["t_max"]},
+                            sort_keys=True)
+    return Sweep(path.stem, path, cfg[""]["base"], factors, starts, cfg["run"]["t_max"],
+                 hashlib.sha256(definition.encode()).hexdigest()[:16])
+
+
+def run_task(base: str, variant: dict[str, Any], start: dict[str, Any], start_id: int, t_max: float | None) -> dict[str, Any]:
+    """One run of a sweep; any error becomes a failed row with its message (the sweep goes on)."""
+    from .config import load_experiment
+    from .metrics import summarize
+    from .simulation import simulate
+
+    overrides: dict[str, dict[str, Any]] = {}
+    for name, value in variant.items():
+        for section, values in FACTORS[name][value].items():
+            overrides.setdefault(section, {}).update(values)
+    overrides["start"] = dict(start["start"])  # q: None drops a configured start.q
+    if t_max is not None:
+        overrides.setdefault("run", {})["t_max"] = t_max
+    row: dict[str, Any] = {"variant": variant_name(variant), "start": start_id, "seed": start_id}
+    t0 = time.perf_counter()
+    try:
+        experiment = load_experiment(base, overrides=overrides)
+        summary = summarize(simulate(experiment.scenario))
+    except ZoomvsError as exc:
+        return {**row, **{c: None for c in COLUMNS[3:]}, "success": False, "outcome": "error", "message": str(exc),
+                "wall_s": time.perf_counter() - t0}
+    final, joints = summary["final"], summary["joints"]
+    joint_steps = joints["steps_outside_limits"] if joints else 0
+    success = summary["outcome"] == "converged" and summary["time_outside_image_s"] == 0.0 and joint_steps == 0  # SUCCESS
+    return {**row, "success": success, "outcome": summary["outcome"], "message": summary["message"],
+            "err_translation_mm": max(final["err_x_mm"], final["err_y_mm"], final["err_z_mm"]),
+            "err_rotation_rad": final["rotation_rad"], "time_s": summary["time_s"],
+            "min_delta_px": summary["min_delta_px"], "time_outside_image_s": summary["time_outside_image_s"],
+            "time_outside_margin_s": summary["time_outside_margin_s"], "joint_limit_steps": joint_steps,
+            "final_f_mm": final["f_mm"], "slack_time_s": summary["slack_time_s"],
+            "solver_failures": summary["solver_failures"], "wall_s": time.perf_counter() - t0}
+
+
+class InlineExecutor(Executor):
+    """Runs each task when it is submitted (serial sweeps and tests)."""
+
+    def submit(self, fn, /, *args, **kwargs) -> Future:
+        future: Future = Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except BaseException as exc:  # pragma: no cover - run_task returns failures as rows
+            future.set_exception(exc)
+        return future
+
+
+def dask_executor(address: str, timeout: float = 5.0) -> Executor:
+    """The concurrent.futures executor of a Dask distributed cluster; fails fast naming the address."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ConfigError("--scheduler needs dask.distributed: pip install 'zoomvs[sweep]'") from None
+    try:
+        client = Client(address, timeout=f"{timeout}s")
+    except (OSError, TimeoutError) as exc:
+        raise ConfigError(f"cannot reach the Dask scheduler at {address} ({type(exc).__name__}: {exc})") from None
+    return client.get_executor()
+
+
+class ResultStore:
+    """``results.jsonl``: a header line naming the sweep and its definition hash, then one row a line."""
+
+    def __init__(self, path: Path, sweep: Sweep) -> None:
+        self.path = path
+        self.rows: dict[tuple[str, int], dict[str, Any]] = {}
+        if path.exists():
+            lines = path.read_bytes().split(b"\n")
+            try:
+                header = json.loads(lines[0])
+            except (json.JSONDecodeError, IndexError):
+                raise ConfigError(f"{path} is not a zoomvs sweep results store; remove it or choose another --out") from None
+            if header.get("digest") != sweep.digest:
+                raise ConfigError(f"{path} was written by a different definition of sweep {header.get('sweep')!r}; "
+                                  f"refusing to mix results: delete {path} (or use --out DIR) to start fresh")
+            for line in lines[1:]:
+                try:
+                    row = json.loads(line)
+                except json.JSONDecodeError:
+                    continue  # a line cut by a crash: that run is simply done again
+                self.rows[(row["variant"], row["start"])] = row
+        else:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._append({"sweep": sweep.name, "digest": sweep.digest})
+
+    def _append(self, record: dict[str, Any]) -> None:
+        data = (json.dumps(record, sort_keys=True) + "\n").encode()
+        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        try:
+            os.write(fd, data)
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+    def add(self, row: dict[str, Any]) -> None:
+        self._append(row)
+        self.rows[(row["variant"], row["start"])] = row
+
+
+def run_sweep(sweep: Sweep, executor: Executor, out_dir: Path, progress: bool = True,
+              in_flight: int = 4 * (os.cpu_count() or 1)) -> list[dict[str, Any]]:
+    """Run every (variant, start) not yet in the store, at most ``in_flight`` submitted at a time, storing
+    each row as soon as its run finishes; return all rows, sorted."""
+    store = ResultStore(out_dir / "results.jsonl", sweep)
+    todo = [(v, s) for name, v, s in sweep.tasks() if (name, s) not in store.rows]
+    start, finished, pending = time.perf_counter(), 0, set()
+
+    def collect(futures: Iterable[Future]) -> None:
+        nonlocal finished
+        for future in futures:
+            store.add(future.result())
+            finished += 1
+            if progress:
+                _progress(finished, len(todo), time.perf_counter() - start)
+
+    for variant, s in todo:
+        pending.add(executor.submit(run_task, sweep.base, variant, sweep.starts[s], s, sweep.t_max))
+        if len(pending) >= in_flight:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            collect(done)
+        else:
+            done = {f for f in pending if f.done()}
+            pending -= done
+            collect(done)
+    collect(as_completed(pending))
+    if progress and todo:
+        print(file=sys.stderr)
+    return sorted(store.rows.values(), key=lambda r: (r["variant"], r["start"]))
+
+
+def _progress(done: int, total: int, elapsed: float) -> None:
+    eta = elapsed / done * (total - done)
+    bar = "#" * int(30 * done / total)
+    print(f"\r[{bar:<30}] {done}/{total} runs, {elapsed:.0f} s, ETA {eta:.0f} s", end="", file=sys.stderr, flush=True)
+
+
+def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of a success rate."""
+    if n == 0:
+        return (math.nan, math.nan)
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return centre - half, centre + half
+
+
+def summary_table(rows: Iterable[dict[str, Any]]) -> str:
+    """Markdown: one line per variant."""
+    by_variant: dict[str, list[dict[str, Any]]] = {}
+    for row in rows:
+        by_variant.setdefault(row["variant"], []).append(row)
+    lines = ["| variant | runs | success | 95 % CI | lost a point | left a joint limit | error median / p95 (mm) | "
+             "convergence time median / p95 (s) |", "|---|---|---|---|---|---|---|---|"]
+    for name, group in by_variant.items():
+        n, ok = len(group), sum(r["success"] for r in group)
+        lo, hi = wilson(ok, n)
+        err = np.array([r["err_translation_mm"] for r in group if r["err_translation_mm"] is not None])
+        conv = np.array([r["time_s"] for r in group if r["outcome"] == "converged"])
+        lost = sum(1 for r in group if (r["time_outside_image_s"] or 0) > 0)
+        joints = sum(1 for r in group if (r["joint_limit_steps"] or 0) > 0)
+        q = lambda a, p: f"{np.percentile(a, p):.3g}" if len(a) else "–"  # noqa: E731
+        lines.append(f"| {name} | {n} | {ok / n:.1%} | {lo:.1%}–{hi:.1%} | {lost} | {joints} | {q(err, 50)} / {q(err, 95)} | "
+                     f"{q(conv, 50)} / {q(conv, 95)} |")
+    return "\n".join(lines)
+
+
+def write_outputs(sweep: Sweep, rows: list[dict[str, Any]], out_dir: Path) -> None:
+    import csv
+    import io
+
+    from .files import write_text
+
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=COLUMNS)
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({c: row.get(c) for c in COLUMNS})
+    write_text(out_dir / "runs.csv", buffer.getvalue())
+    write_text(out_dir / "summary.md", f"# Sweep {sweep.name}\n\nBase experiment `{sweep.base}`, {len(sweep.starts)} "
+               f"starts per variant (seeded, identical across variants). Success: {SUCCESS}.\n\n{summary_table(rows)}\n")
