@@ -97,6 +97,7 @@ def test_a_store_of_another_definition_is_not_mixed(tmp_path, capsys):
     path.write_text(path.read_text().replace("seed = 2", "seed = 3"))
     assert main(["sweep", str(path), "--workers", "1", "--quiet", "--out", str(tmp_path / "o")]) == 2
     assert "was written by a different definition of sweep 'small'; refusing to mix results" in capsys.readouterr().err
+    assert {"runs.csv", "summary.md", "sweep.png", "results.jsonl"} <= {p.name for p in (tmp_path / "o" / "small").iterdir()}
 
 
 def test_an_unreachable_scheduler_fails_fast(tmp_path, capsys):
@@ -112,3 +113,10 @@ def test_wilson_interval():
     assert lo == pytest.approx(0.404, abs=1e-3) and hi == pytest.approx(0.596, abs=1e-3)
     with pytest.raises(ConfigError):
         load_sweep("no-such-sweep")
+
+
+@pytest.mark.parametrize("name", ["ablation-visibility", "ablation-depth", "ablation-invariant"])
+def test_shipped_sweeps_load_with_200_paired_starts(name):
+    sweep = load_sweep(name)
+    assert len(sweep.starts) >= 200 and len(sweep.variants) >= 3
+    assert load_sweep(name).starts == sweep.starts  # seeded: the same starts every time

@@ -290,6 +290,43 @@ def summary_table(rows: Iterable[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def plot_sweep(rows: list[dict[str, Any]], path: Path) -> Path:
+    """Success rate (with its 95 % interval), final error CDF, smallest δ and convergence time per variant."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .report import _save
+
+    variants = sorted({r["variant"] for r in rows})
+    groups = {v: [r for r in rows if r["variant"] == v] for v in variants}
+    fig, axes = plt.subplots(2, 2, figsize=(12, 8))
+    rates = [sum(r["success"] for r in g) / len(g) for g in groups.values()]
+    bounds = np.array([wilson(sum(r["success"] for r in g), len(g)) for g in groups.values()])
+    axes[0, 0].barh(range(len(variants)), rates, xerr=np.abs(bounds.T - rates), color="tab:blue")
+    axes[0, 0].set_yticks(range(len(variants)), variants, fontsize=7)
+    axes[0, 0].set_xlabel("success rate (95 % Wilson interval)")
+    for v, g in groups.items():
+        err = np.sort([r["err_translation_mm"] for r in g if r["err_translation_mm"] is not None])
+        if len(err):
+            axes[0, 1].step(err, np.arange(1, len(err) + 1) / len(g), where="post", label=v)
+        delta = [r["min_delta_px"] for r in g if r["min_delta_px"] is not None]
+        axes[1, 0].hist(delta, bins=20, histtype="step", label=v)
+    axes[0, 1].set_xscale("log")
+    axes[0, 1].set_xlabel("final translation error, largest axis (mm)")
+    axes[0, 1].set_ylabel("fraction of runs")
+    axes[0, 1].legend(fontsize=6)
+    axes[1, 0].set_xlabel("smallest δ over the run (px)")
+    axes[1, 0].legend(fontsize=6)
+    times = [[r["time_s"] for r in g if r["outcome"] == "converged"] or [np.nan] for g in groups.values()]
+    axes[1, 1].boxplot(times, vert=False)
+    axes[1, 1].set_yticks(range(1, len(variants) + 1), variants, fontsize=7)
+    axes[1, 1].set_xlabel("convergence time of converged runs (s)")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def write_outputs(sweep: Sweep, rows: list[dict[str, Any]], out_dir: Path) -> None:
     import csv
     import io
@@ -303,4 +340,6 @@ def write_outputs(sweep: Sweep, rows: list[dict[str, Any]], out_dir: Path) -> No
         writer.writerow({c: row.get(c) for c in COLUMNS})
     write_text(out_dir / "runs.csv", buffer.getvalue())
     write_text(out_dir / "summary.md", f"# Sweep {sweep.name}\n\nBase experiment `{sweep.base}`, {len(sweep.starts)} "
-               f"starts per variant (seeded, identical across variants). Success: {SUCCESS}.\n\n{summary_table(rows)}\n")
+               f"starts per variant (seeded, identical across variants). Success: {SUCCESS}.\n\n{summary_table(rows)}\n\n"
+               f"![sweep](sweep.png)\n")
+    plot_sweep(rows, out_dir / "sweep.png")
