@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 import qpsolvers
@@ -127,3 +128,26 @@ def bench_panda(steps: int = 5000, repeats: int = 0) -> None:
         parts, problems = time_control_step(experiment, steps)
         _print_parts(experiment, parts)
         bench_solvers(problems, experiment)
+
+
+def bench_sweep(name: str = "ablation-invariant", starts: int = 4, workers: int = 0) -> None:
+    """Runs per second of a fixed sweep inline (1 process) and on ``workers`` local processes (default:
+    all cores), and the parallel efficiency (runs/s on k ÷ (k × runs/s on 1)), measured in one call."""
+    import os
+    import tempfile
+    from concurrent.futures import ProcessPoolExecutor
+
+    from .sweep import InlineExecutor, load_sweep, run_sweep
+
+    k = workers or os.cpu_count() or 1
+    sweep = load_sweep(name, count=starts)
+    runs = len(sweep.tasks())
+    rates = {}
+    for label, make in (("1 process", InlineExecutor), (f"{k} processes", lambda: ProcessPoolExecutor(k))):
+        with tempfile.TemporaryDirectory() as out, make() as executor:
+            start = time.perf_counter()
+            run_sweep(sweep, executor, Path(out), progress=False)
+            rates[label] = runs / (time.perf_counter() - start)
+        print(f"{name} ({runs} runs): {label}: {rates[label]:.2f} runs/s")
+    efficiency = rates[f"{k} processes"] / (k * rates["1 process"])
+    print(f"parallel efficiency on {k} processes: {efficiency:.2f}")

@@ -96,9 +96,12 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from .bench import bench_panda, bench_paper
+    from .bench import bench_panda, bench_paper, bench_sweep
 
-    (bench_paper if args.target == "paper" else bench_panda)(steps=args.steps, repeats=args.repeats)
+    if args.target == "sweep":
+        bench_sweep()
+    else:
+        (bench_paper if args.target == "paper" else bench_panda)(steps=args.steps, repeats=args.repeats)
     return 0
 
 
@@ -153,7 +156,8 @@ def build_parser() -> argparse.ArgumentParser:
     lst = sub.add_parser("list", help="list the shipped experiments")
     lst.set_defaults(func=cmd_list)
     bench = sub.add_parser("bench", help="benchmark the control step")
-    bench.add_argument("target", choices=["paper", "panda"], help="paper: the free-camera simulations; panda: the QP on Panda and UR5")
+    bench.add_argument("target", choices=["paper", "panda", "sweep"],
+                       help="paper: the free-camera simulations; panda: the QP on Panda and UR5; sweep: runs/s and parallel efficiency")
     bench.add_argument("--steps", type=int, default=5000, help="control steps timed (default 5000)")
     bench.add_argument("--repeats", type=int, default=7, help="whole simulations timed (paper; default 7)")
     bench.set_defaults(func=cmd_bench)
