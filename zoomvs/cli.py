@@ -92,6 +92,12 @@ def cmd_list(args: argparse.Namespace) -> int:
         print(f"{group:28s} (group) {text}")
     for name in available_experiments():
         print(f"{name:28s} {load_experiment(name).scenario.description}")
+    from . import catalog
+    from .sweep import load_sweep
+
+    for name in catalog.names("zoomvs.experiments", "sweeps"):
+        sweep = load_sweep(name)
+        print(f"{name:28s} (sweep) {len(sweep.variants)} variants × {len(sweep.starts)} starts on {sweep.base}")
     return 0
 
 
