@@ -120,3 +120,13 @@ def test_shipped_sweeps_load_with_200_paired_starts(name):
     sweep = load_sweep(name)
     assert len(sweep.starts) >= 200 and len(sweep.variants) >= 3
     assert load_sweep(name).starts == sweep.starts  # seeded: the same starts every time
+
+
+def test_points_that_start_outside_are_not_lost_points():
+    import numpy as np
+
+    from zoomvs.metrics import _time_lost
+
+    assert _time_lost(np.array([True, True, False, False]), 0.01) == 0.0  # brought into the image
+    assert _time_lost(np.array([True, False, True, True, False]), 0.01) == pytest.approx(0.02)  # then lost
+    assert _time_lost(np.array([True, True]), 0.01) == 0.0

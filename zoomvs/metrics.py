@@ -16,6 +16,15 @@ def _pose_figures(run: Run, k: int) -> dict[str, float]:
             "f_mm": float(run.log.f[k] * 1e3), "error_norm": float(np.linalg.norm(run.log.s_tilde[k]))}
 
 
+def _time_lost(outside: np.ndarray, dt: float) -> float:
+    """Time with a point outside the image after every point had been inside: points *lost*, as
+    opposed to points that started outside and were brought in."""
+    if outside.all():
+        return 0.0
+    first_all_inside = int(np.argmin(outside))
+    return float(outside[first_all_inside:].sum() * dt)
+
+
 def summarize(run: Run) -> dict:
     """Figures of one run. ``final`` is the last step, ``at_report_time`` the state at the paper's run
     time (None if the run ended earlier). Time outside counts steps with any point outside the image
@@ -54,6 +63,7 @@ def summarize(run: Run) -> dict:
         "report_time_s": sc.report_time,
         "min_delta_px": float(log.delta.min()),
         "time_outside_image_s": float(outside.any(axis=1).sum() * sc.dt),
+        "time_lost_s": _time_lost(outside.any(axis=1), sc.dt),
         "points_outside_at_start": int(outside[0].sum()),
         "time_outside_margin_s": float((log.delta < delta_min).sum() * sc.dt) if delta_min is not None else None,
         "first_step_inside_margin": int(np.argmax(log.delta >= delta_min)) if delta_min is not None and (log.delta >= delta_min).any() else None,

@@ -56,10 +56,11 @@ SCHEMA = {
 }
 
 SUCCESS = ("a run succeeds when it converged (the true camera pose within tolerance) within its time limit, "
-           "no point was ever outside the image, and no joint left its limits")
+           "lost no point from the image (once all points were inside, none left it) and kept every joint within "
+           "its limits")
 
 COLUMNS = ("variant", "start", "seed", "success", "outcome", "message", "err_translation_mm", "err_rotation_rad",
-           "time_s", "min_delta_px", "time_outside_image_s", "time_outside_margin_s", "joint_limit_steps",
+           "time_s", "min_delta_px", "time_outside_image_s", "time_lost_s", "time_outside_margin_s", "joint_limit_steps",
            "final_f_mm", "slack_time_s", "solver_failures", "wall_s")
 
 
@@ -149,11 +150,12 @@ def run_task(base: str, variant: dict[str, Any], start: dict[str, Any], start_id
                 "wall_s": time.perf_counter() - t0}
     final, joints = summary["final"], summary["joints"]
     joint_steps = joints["steps_outside_limits"] if joints else 0
-    success = summary["outcome"] == "converged" and summary["time_outside_image_s"] == 0.0 and joint_steps == 0  # SUCCESS
+    success = summary["outcome"] == "converged" and summary["time_lost_s"] == 0.0 and joint_steps == 0  # SUCCESS
     return {**row, "success": success, "outcome": summary["outcome"], "message": summary["message"],
             "err_translation_mm": max(final["err_x_mm"], final["err_y_mm"], final["err_z_mm"]),
             "err_rotation_rad": final["rotation_rad"], "time_s": summary["time_s"],
             "min_delta_px": summary["min_delta_px"], "time_outside_image_s": summary["time_outside_image_s"],
+            "time_lost_s": summary["time_lost_s"],
             "time_outside_margin_s": summary["time_outside_margin_s"], "joint_limit_steps": joint_steps,
             "final_f_mm": final["f_mm"], "slack_time_s": summary["slack_time_s"],
             "solver_failures": summary["solver_failures"], "wall_s": time.perf_counter() - t0}
@@ -282,7 +284,7 @@ def summary_table(rows: Iterable[dict[str, Any]]) -> str:
         lo, hi = wilson(ok, n)
         err = np.array([r["err_translation_mm"] for r in group if r["err_translation_mm"] is not None])
         conv = np.array([r["time_s"] for r in group if r["outcome"] == "converged"])
-        lost = sum(1 for r in group if (r["time_outside_image_s"] or 0) > 0)
+        lost = sum(1 for r in group if (r["time_lost_s"] or 0) > 0)
         joints = sum(1 for r in group if (r["joint_limit_steps"] or 0) > 0)
         q = lambda a, p: f"{np.percentile(a, p):.3g}" if len(a) else "–"  # noqa: E731
         lines.append(f"| {name} | {n} | {ok / n:.1%} | {lo:.1%}–{hi:.1%} | {lost} | {joints} | {q(err, 50)} / {q(err, 95)} | "
