@@ -128,7 +128,6 @@ class Observation:
     """What the camera sees at one step, and its linearization."""
 
     P_C: np.ndarray  #: points in the camera frame (n×3)
-    K: np.ndarray
     p: np.ndarray  #: pixels (n×3)
     lin: object  #: Linearization
     eps_true: np.ndarray
@@ -140,7 +139,7 @@ def observe(sc: Scenario, plant) -> Observation:
     P_C = points_in_frame(plant.X_WC, sc.points_W)
     K = sc.camera.intrinsics(plant.f)
     p = sc.camera.project(P_C, plant.f, K)
-    return Observation(P_C, K, p, linearize(sc.space, p, K, plant.f), 1.0 / P_C[:, 2])
+    return Observation(P_C, p, linearize(sc.space, p, K, plant.f), 1.0 / P_C[:, 2])
 
 
 def step_input(sc: Scenario, plant, obs: Observation, s_tilde: np.ndarray, eps_hat: np.ndarray) -> StepInput:
