@@ -9,6 +9,7 @@ adding one file.
 
 from __future__ import annotations
 
+import functools
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -92,19 +93,27 @@ def robot_path(name_or_path: str) -> Path:
     return catalog.locate(name_or_path, "zoomvs.robots", "robot")
 
 
+@functools.lru_cache(maxsize=8)
+def _example_robot(name: str) -> tuple[pin.Model, np.ndarray, pin.GeometryModel]:
+    """example-robot-data's model, reference configuration and visual geometry, loaded once per process
+    (the loader parses every mesh: about 0.65 s for the Panda); callers get copies."""
+    import example_robot_data
+
+    wrapper = example_robot_data.load(name)
+    return wrapper.model, np.asarray(wrapper.q0, dtype=float), wrapper.visual_model
+
+
 def _full_model(spec: dict, path: Path, visual: bool = False) -> tuple[pin.Model, np.ndarray, pin.GeometryModel | None]:
     """The URDF model before reduction, the reference configuration to lock joints at, and (if asked)
     the visual geometry model (collision meshes are never loaded)."""
     if spec["source"] == "example-robot-data":
         if not spec["name"]:
             raise ConfigError(f"{path}: model.name is required with source = \"example-robot-data\"")
-        import example_robot_data
-
         try:
-            wrapper = example_robot_data.load(spec["name"])
+            model, q0, geometry = _example_robot(spec["name"])
         except Exception as exc:  # the loader raises plain ValueError/KeyError/RuntimeError
             raise ConfigError(f"{path}: example-robot-data cannot load {spec['name']!r}: {exc}") from None
-        return wrapper.model, np.asarray(wrapper.q0, dtype=float), wrapper.visual_model if visual else None
+        return pin.Model(model), q0.copy(), geometry.copy() if visual else None
     if not spec["urdf"]:
         raise ConfigError(f"{path}: model.urdf is required with source = \"urdf\"")
     urdf = Path(spec["urdf"])

@@ -31,8 +31,9 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
+from .config import SCHEMA as EXPERIMENT_SCHEMA
 from .errors import ConfigError, ZoomvsError
-from .schema import REQUIRED, integer, number, string, validate, vector
+from .schema import REQUIRED, integer, string, validate, vector
 
 #: factor name -> value -> experiment overrides (section -> key -> value)
 FACTORS: dict[str, dict[Any, dict[str, dict[str, Any]]]] = {
@@ -52,7 +53,8 @@ SCHEMA = {
     "starts": {"count": (integer(), REQUIRED), "seed": (integer(), 0), "rotvec_min": (vector(3), REQUIRED),
                "rotvec_max": (vector(3), REQUIRED), "position_min": (vector(3), REQUIRED),
                "position_max": (vector(3), REQUIRED), "f_mm": (vector(2, positive=True), REQUIRED)},
-    "run": {"t_max": (number(positive=True), None)},
+    #: any key of an experiment's [run] (time step, time limit, tolerances), applied to every run
+    "run": {key: (check, None) for key, (check, _) in EXPERIMENT_SCHEMA["run"].items()},
 }
 
 SUCCESS = ("a run succeeds when it converged (the true camera pose within tolerance) within its time limit, "
@@ -61,7 +63,7 @@ SUCCESS = ("a run succeeds when it converged (the true camera pose within tolera
 
 COLUMNS = ("variant", "start", "seed", "success", "outcome", "message", "err_translation_mm", "err_rotation_rad",
            "time_s", "min_delta_px", "time_outside_image_s", "time_lost_s", "time_outside_margin_s", "joint_limit_steps",
-           "final_f_mm", "slack_time_s", "solver_failures", "wall_s")
+           "final_f_mm", "slack_time_s", "solver_failures", "wall_s", "same_run_as")
 
 
 @dataclass(frozen=True)
@@ -71,7 +73,7 @@ class Sweep:
     base: str
     factors: dict[str, list]
     starts: list[dict[str, Any]]  #: one dict of start overrides per start id
-    t_max: float | None
+    run: dict[str, Any]  #: [run] keys overriding the base experiment's
     digest: str  #: hash of the definition: a results store belongs to one definition
 
     @property
@@ -121,25 +123,48 @@ def load_sweep(path: str | Path, count: int | None = None) -> Sweep:
     starts = [{"start": {"rotvec": rng.uniform(st["rotvec_min"], st["rotvec_max"]).round(9).tolist(),
                          "goal_position_in_camera": rng.uniform(st["position_min"], st["position_max"]).round(9).tolist(),
                          "f_mm": float(np.round(rng.uniform(*st["f_mm"]), 6)), "q": None}} for _ in range(n)]
-    definition = json.dumps({"base": cfg[""]["base"], "factors": factors, "starts": starts, "t_max": cfg["run"]["t_max"]},
-                            sort_keys=True)
-    return Sweep(path.stem, path, cfg[""]["base"], factors, starts, cfg["run"]["t_max"],
-                 hashlib.sha256(definition.encode()).hexdigest()[:16])
+    run = {key: value for key, value in data.get("run", {}).items()}
+    definition = json.dumps({"base": cfg[""]["base"], "factors": factors, "starts": starts, "run": run}, sort_keys=True)
+    return Sweep(path.stem, path, cfg[""]["base"], factors, starts, run, hashlib.sha256(definition.encode()).hexdigest()[:16])
 
 
-def run_task(base: str, variant: dict[str, Any], start: dict[str, Any], start_id: int, t_max: float | None) -> dict[str, Any]:
+def overrides_of(variant: dict[str, Any], run: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """The experiment overrides (section -> key -> value) of one variant under a sweep's [run] keys."""
+    overrides: dict[str, dict[str, Any]] = {"run": dict(run)}
+    for name, value in variant.items():
+        for section, values in FACTORS[name][value].items():
+            overrides.setdefault(section, {}).update(values)
+    return overrides
+
+
+def same_runs(sweep: Sweep) -> dict[str, str]:
+    """variant -> the first variant that builds the same controller and settings (itself if none): such
+    variants give the same runs, so each is run once (the pseudo-inverse law reads neither ``visibility``
+    nor ``zoom_reference``, for example)."""
+    from .config import load_experiment
+
+    first: dict[str, str] = {}
+    alias = {}
+    for variant in sweep.variants:
+        name = variant_name(variant)
+        try:  # the base experiment's own start: the controller and the settings do not depend on it
+            scenario = load_experiment(sweep.base, overrides=overrides_of(variant, sweep.run)).scenario
+        except ZoomvsError:  # its runs will record the error
+            alias[name] = name
+            continue
+        settings = {k: v for k, v in scenario.settings.items() if k not in ("controller", "start")}
+        alias[name] = first.setdefault(repr((scenario.controller, settings)), name)
+    return alias
+
+
+def run_task(base: str, variant: dict[str, Any], start: dict[str, Any], start_id: int, run: dict[str, Any]) -> dict[str, Any]:
     """One run of a sweep; any error becomes a failed row with its message (the sweep goes on)."""
     from .config import load_experiment
     from .metrics import summarize
     from .simulation import simulate
 
-    overrides: dict[str, dict[str, Any]] = {}
-    for name, value in variant.items():
-        for section, values in FACTORS[name][value].items():
-            overrides.setdefault(section, {}).update(values)
+    overrides = overrides_of(variant, run)
     overrides["start"] = dict(start["start"])  # q: None drops a configured start.q
-    if t_max is not None:
-        overrides.setdefault("run", {})["t_max"] = t_max
     row: dict[str, Any] = {"variant": variant_name(variant), "start": start_id, "seed": start_id}
     t0 = time.perf_counter()
     try:
@@ -230,19 +255,34 @@ def run_sweep(sweep: Sweep, executor: Executor, out_dir: Path, progress: bool = 
     """Run every (variant, start) not yet in the store, at most ``in_flight`` submitted at a time, storing
     each row as soon as its run finishes; return all rows, sorted."""
     store = ResultStore(out_dir / "results.jsonl", sweep)
-    todo = [(v, s) for name, v, s in sweep.tasks() if (name, s) not in store.rows]
+    alias = same_runs(sweep)
+    copies: dict[str, list[str]] = {}
+    for name, first in alias.items():
+        if name != first:
+            copies.setdefault(first, []).append(name)
+
+    def record(row: dict[str, Any]) -> None:
+        """Store a run's row and, for the variants that give the same runs, its copies (once each)."""
+        for name in [row["variant"], *copies.get(row["variant"], [])]:
+            if (name, row["start"]) not in store.rows:
+                store.add({**row, "variant": name, "same_run_as": row["variant"] if name != row["variant"] else ""})
+
+    for name, s in list(store.rows):  # a driver killed between a row and its copies
+        if alias.get(name) == name:
+            record(store.rows[(name, s)])
+    todo = [(v, s) for name, v, s in sweep.tasks() if alias[name] == name and (name, s) not in store.rows]
     start, finished, pending = time.perf_counter(), 0, set()
 
     def collect(futures: Iterable[Future]) -> None:
         nonlocal finished
         for future in futures:
-            store.add(future.result())
+            record(future.result())
             finished += 1
             if progress:
                 _progress(finished, len(todo), time.perf_counter() - start)
 
     for variant, s in todo:
-        pending.add(executor.submit(run_task, sweep.base, variant, sweep.starts[s], s, sweep.t_max))
+        pending.add(executor.submit(run_task, sweep.base, variant, sweep.starts[s], s, sweep.run))
         if len(pending) >= in_flight:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             collect(done)
@@ -289,6 +329,10 @@ def summary_table(rows: Iterable[dict[str, Any]]) -> str:
         q = lambda a, p: f"{np.percentile(a, p):.3g}" if len(a) else "–"  # noqa: E731
         lines.append(f"| {name} | {n} | {ok / n:.1%} | {lo:.1%}–{hi:.1%} | {lost} | {joints} | {q(err, 50)} / {q(err, 95)} | "
                      f"{q(conv, 50)} / {q(conv, 95)} |")
+    same = sorted({(r["variant"], r["same_run_as"]) for rows in by_variant.values() for r in rows if r.get("same_run_as")})
+    if same:
+        lines.append("\nSame runs (the controller does not read the factor that differs, so these ran once): "
+                     + "; ".join(f"{a} = {b}" for a, b in same) + ".")
     return "\n".join(lines)
 
 
@@ -322,7 +366,7 @@ def plot_sweep(rows: list[dict[str, Any]], path: Path) -> Path:
     axes[1, 0].set_xlabel("smallest δ over the run (px)")
     axes[1, 0].legend(fontsize=6)
     times = [[r["time_s"] for r in g if r["outcome"] == "converged"] or [np.nan] for g in groups.values()]
-    axes[1, 1].boxplot(times, vert=False)
+    axes[1, 1].boxplot(times, orientation="horizontal")
     axes[1, 1].set_yticks(range(1, len(variants) + 1), variants, fontsize=7)
     axes[1, 1].set_xlabel("convergence time of converged runs (s)")
     fig.tight_layout()
