@@ -130,3 +130,44 @@ def test_points_that_start_outside_are_not_lost_points():
     assert _time_lost(np.array([True, True, False, False]), 0.01) == 0.0  # brought into the image
     assert _time_lost(np.array([True, False, True, True, False]), 0.01) == pytest.approx(0.02)  # then lost
     assert _time_lost(np.array([True, True]), 0.01) == 0.0
+
+
+class _CountingExecutor(InlineExecutor):
+    def __init__(self):
+        self.runs = 0
+
+    def submit(self, fn, /, *args, **kwargs):
+        self.runs += 1
+        return super().submit(fn, *args, **kwargs)
+
+
+def test_variants_that_build_the_same_controller_run_once_and_are_restored_on_resume(tmp_path):
+    path = tmp_path / "same.toml"
+    path.write_text(SMALL.replace('controller = ["pseudo-inverse", "qp"]', 'controller = ["pseudo-inverse"]\nvisibility = [true, false]')
+                    .replace("COUNT", "2").replace("T_MAX", "1.0"))
+    executor = _CountingExecutor()
+    rows = run_sweep(load_sweep(path), executor, tmp_path / "o", progress=False)
+    assert executor.runs == 2  # the pseudo-inverse law does not read `visibility`
+    by_variant = {name: [r for r in rows if r["variant"] == name] for name in {r["variant"] for r in rows}}
+    copy, first = by_variant["controller=pseudo-inverse,visibility=false"], by_variant["controller=pseudo-inverse,visibility=true"]
+    assert [r["same_run_as"] for r in copy] == ["controller=pseudo-inverse,visibility=true"] * 2
+    assert [{**r, "variant": "", "same_run_as": ""} for r in copy] == [{**r, "variant": "", "same_run_as": ""} for r in first]
+    store = tmp_path / "o" / "results.jsonl"
+    lines = store.read_text().splitlines()
+    store.write_text("\n".join(line for line in lines if "visibility=false" not in line) + "\n")  # killed before the copies
+    again = _CountingExecutor()
+    assert run_sweep(load_sweep(path), again, tmp_path / "o", progress=False) == rows
+    assert again.runs == 0
+
+
+def test_pixel_noise_factor_is_paired_and_refuses_negative_values(tmp_path, capsys):
+    good = SMALL.replace('controller = ["pseudo-inverse", "qp"]', 'controller = ["pseudo-inverse"]\npixel_noise = [0.0, 0.5]')
+    path = tmp_path / "noise.toml"
+    path.write_text(good.replace("COUNT", "2").replace("T_MAX", "1.0"))
+    rows = run_sweep(load_sweep(path), InlineExecutor(), tmp_path / "o", progress=False)
+    noisy = [r for r in rows if r["variant"].endswith("pixel_noise=0.5")]
+    assert [r["outcome"] for r in noisy] == ["not-settled"] * 2 and all("steady-state pose error" in r["message"] for r in noisy)
+    assert noisy[0]["steady_translation_mm"] != noisy[1]["steady_translation_mm"]  # each start has its own draws
+    path.write_text(good.replace("[0.0, 0.5]", "[-0.5]").replace("COUNT", "2").replace("T_MAX", "1.0"))
+    assert main(["sweep", str(path), "--out", str(tmp_path / "bad")]) == 2
+    assert "factors.pixel_noise: value -0.5 is not allowed; give numbers ≥ 0" in capsys.readouterr().err

@@ -29,6 +29,7 @@ from .plant import FreeCameraPlant
 from .robot import Robot, load_robot, solve_ik
 from .depth import ESTIMATOR_NAMES, make_estimator
 from .errors import ConfigError, DepthInitializationError, GeometryError
+from .sensing import Sensing
 from .schema import REQUIRED, boolean, choice, integer, number, string, string_list, validate, vector
 from .geometry import points_in_frame, pose, rotation_from_rotvec
 from .simulation import Scenario, Tolerances
@@ -100,10 +101,11 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[Any, str], Any], Any]]] = {
                    "solver": (string, "daqp"), "fallback_solver": (string, "proxqp")},
     "plant": {"type": (choice(("free-camera", "arm")), "free-camera"), "dofs": (integer((4, 6)), 4),
               "robot": (string, None)},
+    "sensing": {"pixel_noise_px": (number(non_negative=True), 0.0), "seed": (integer(), 0)},
     "run": {"dt": (number(positive=True), 0.01), "t_max": (number(positive=True), 60.0),
             "report_time": (number(non_negative=True), 22.0), "tol_features": (number(positive=True), 1e-6),
             "tol_translation": (number(positive=True), 1e-4), "tol_rotation": (number(positive=True), 1e-4),
-            "stall_window": (number(positive=True), 5.0)},
+            "stall_window": (number(positive=True), 5.0), "steady_window": (number(positive=True), 5.0)},
     "paper": {"label": (string, ""), "error_mm": (vector(3), None), "final_f_mm": (number(), None),
               "matlab_time_s": (number(), None)},
 }
@@ -312,8 +314,10 @@ def load_experiment(name_or_path: str, controller: str | None = None,
         make_estimator=lambda: make_estimator(depth["estimator"], eps0, **est_options), make_plant=make_plant,
         zoom=zoom, X_start=X_start, f_start=f_start, X_goal=X_goal, f_goal=f_goal,
         dt=run["dt"], t_max=run["t_max"], report_time=run["report_time"],
-        tolerances=Tolerances(run["tol_features"], run["tol_translation"], run["tol_rotation"], run["stall_window"]),
-        description=cfg[""]["description"], settings=cfg, robot=robot, estimator=depth["estimator"])
+        tolerances=Tolerances(run["tol_features"], run["tol_translation"], run["tol_rotation"], run["stall_window"],
+                              run["steady_window"]),
+        description=cfg[""]["description"], settings=cfg, robot=robot, estimator=depth["estimator"],
+        sensing=Sensing(cfg["sensing"]["pixel_noise_px"], cfg["sensing"]["seed"]))
     paper = cfg["paper"] if cfg["paper"]["label"] else None
     return Experiment(path.stem, path, scenario, cfg[""]["group"], paper, cfg[""]["compare"], robot)
 

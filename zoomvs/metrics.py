@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .geometry import pose_error
-from .simulation import Run
+from .simulation import Run, steady_error
 
 
 def _pose_figures(run: Run, k: int) -> dict[str, float]:
@@ -59,6 +59,9 @@ def summarize(run: Run) -> dict:
         "time_s": float(log.t[-1]),
         "wall_time_s": run.wall_time,
         "final": _pose_figures(run, k_last),
+        "steady": dict(zip(("translation_mm", "rotation_rad"), np.multiply(
+            steady_error(log, sc.X_goal, sc.tolerances.steady_window, sc.dt), (1e3, 1.0)).tolist())),
+        "steady_window_s": sc.tolerances.steady_window,
         "at_report_time": _pose_figures(run, k_report) if k_report <= k_last else None,
         "report_time_s": sc.report_time,
         "min_delta_px": float(log.delta.min()),

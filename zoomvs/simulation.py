@@ -1,6 +1,6 @@
 """The servo loop: it owns time and logging. One step (SPEC §4–6, DESIGN "data flow"):
 
-    plant (X_WC, f) ─project─▶ p ─space─▶ s, Ĵ(ε̂), W ─estimator─▶ ε̂ ─controller─▶ (q̇, ḟ) ─▶ plant
+    plant (X_WC, f) ─project─▶ p ─sensor─▶ p̃ ─space─▶ s, Ĵ(ε̂), W ─estimator─▶ ε̂ ─controller─▶ (q̇, ḟ) ─▶ plant
 
 Success is judged on the true camera pose (a simulation knows it), never on ‖s̃‖ alone.
 """
@@ -18,6 +18,7 @@ from .control import QPError, StepInput
 from .depth import DepthEstimator, DepthObservation
 from .errors import GeometryError
 from .geometry import points_in_frame, pose_error
+from .sensing import Sensing, Sensor
 from .spaces import FeatureSpace, linearize
 from .zoom import FixedZoom, ZoomRule
 
@@ -25,6 +26,7 @@ from .zoom import FixedZoom, ZoomRule
 OUTCOMES = {
     "converged": "‖s̃‖ reached its tolerance and the true camera pose error is within tolerance",
     "pose-mismatch": "‖s̃‖ reached its tolerance but the camera pose did not (the features cannot see the remaining error)",
+    "not-settled": "under pixel noise, the steady-state pose error at the time limit is above tolerance",
     "stall": "‖s̃‖ stopped decreasing while still large (a false equilibrium of the servo)",
     "timeout": "the time limit was reached before ‖s̃‖ reached its tolerance",
     "behind-camera": "a target point went behind the camera",
@@ -38,6 +40,7 @@ class Tolerances:
     translation: float = 1e-4  #: m, largest axis of the pose error for success
     rotation: float = 1e-4  #: rad, total rotation error for success
     stall_window: float = 5.0  #: s without a 1 % improvement of the best ‖s̃‖ → stall
+    steady_window: float = 5.0  #: s at the end of a run over which the steady-state pose error is an RMS
 
 
 @dataclass
@@ -65,6 +68,7 @@ class Scenario:
     settings: dict | None = None  #: the validated experiment configuration, if built from a file
     robot: object = None  #: the arm's Robot, None for a free camera
     estimator: str = ""  #: name of the depth estimator make_estimator builds
+    sensing: Sensing = field(default_factory=Sensing)  #: what the controller measures of the image
 
     def desired_image(self) -> np.ndarray:
         return self.camera.project(points_in_frame(self.X_goal, self.points_W), self.f_goal)
@@ -128,18 +132,20 @@ class Observation:
     """What the camera sees at one step, and its linearization."""
 
     P_C: np.ndarray  #: points in the camera frame (n×3)
-    p: np.ndarray  #: pixels (n×3)
-    lin: object  #: Linearization
+    p: np.ndarray  #: measured pixels p̃ (n×3): what the controller sees
+    lin: object  #: Linearization at p̃
     eps_true: np.ndarray
+    p_true: np.ndarray  #: true pixels p (n×3)
 
 
-def observe(sc: Scenario, plant) -> Observation:
-    """Project the target with the plant's camera pose and focal length; raises GeometryError if a
-    point is behind the camera."""
+def observe(sc: Scenario, plant, sensor: Sensor | None = None) -> Observation:
+    """Project the target with the plant's camera pose and focal length and measure it with ``sensor``
+    (exact if None); raises GeometryError if a point is behind the camera."""
     P_C = points_in_frame(plant.X_WC, sc.points_W)
     K = sc.camera.intrinsics(plant.f)
-    p = sc.camera.project(P_C, plant.f, K)
-    return Observation(P_C, p, linearize(sc.space, p, K, plant.f), 1.0 / P_C[:, 2])
+    p_true = sc.camera.project(P_C, plant.f, K)
+    p = p_true if sensor is None else sensor.measure(p_true)
+    return Observation(P_C, p, linearize(sc.space, p, K, plant.f), 1.0 / P_C[:, 2], p_true)
 
 
 def step_input(sc: Scenario, plant, obs: Observation, s_tilde: np.ndarray, eps_hat: np.ndarray) -> StepInput:
@@ -158,6 +164,7 @@ def simulate(sc: Scenario, on_step=None) -> Run:
     s_star = space.features(p_star)
     plant = sc.make_plant()
     estimator: DepthEstimator = sc.make_estimator()
+    sensor, noisy = sc.sensing.sensor(), sc.sensing.noisy
     q = getattr(plant, "q", None)
     dt, n = sc.dt, len(sc.points_W)
     steps = int(round(sc.t_max / dt)) + 1
@@ -171,7 +178,7 @@ def simulate(sc: Scenario, on_step=None) -> Run:
     for k in range(steps):
         f = plant.f
         try:
-            obs = observe(sc, plant)
+            obs = observe(sc, plant, sensor)
         except GeometryError as exc:
             outcome, message = "behind-camera", f"t = {k * dt:.2f} s: {exc}"
             break
@@ -195,29 +202,55 @@ def simulate(sc: Scenario, on_step=None) -> Run:
         err = math.sqrt(s_tilde @ s_tilde)
         gradient = J.T @ s_tilde
         log.t[k], log.X_WC[k], log.f[k], log.f_rate[k] = k * dt, plant.X_WC, f, cmd.f_rate
-        log.p[k], log.s_tilde[k], log.eps_hat[k], log.eps_true[k] = p[:, :2], s_tilde, eps_hat, eps_true
-        log.twist[k], log.delta[k], log.gradient[k] = twist, delta, math.sqrt(gradient @ gradient)
+        log.p[k], log.s_tilde[k], log.eps_hat[k], log.eps_true[k] = obs.p_true[:, :2], s_tilde, eps_hat, eps_true
+        log.twist[k], log.gradient[k] = twist, math.sqrt(gradient @ gradient)
+        log.delta[k] = delta if obs.p_true is p else sc.camera.border_distance(obs.p_true)
         if q is not None:
             log.q[k] = q
         log.qdot[k], log.slack[k], log.solve_time[k] = cmd.qdot, cmd.slack, cmd.solve_time
         log.active_rows[k], log.limits_active[k], log.solver_failures[k] = cmd.active_rows, cmd.limits_active, cmd.solver_failures
         log.zoom_limited[k] = cmd.zoom_limited
         best[k] = err if k == 0 else min(err, best[k - 1])
-        if err < tol.features:
-            outcome, message = _judge_pose(plant.X_WC, sc.X_goal, tol, k * dt)
-            break
-        if k >= window and best[k] > 0.99 * best[k - window]:
-            outcome = "stall"
-            message = (f"t = {k * dt:.2f} s: ‖s̃‖ = {err:.3g} has not improved by 1 % in {tol.stall_window:g} s "
-                       f"(‖Ĵᵀs̃‖ = {log.gradient[k]:.3g})")
-            break
+        if not noisy:  # under noise ‖s̃‖ has a floor: the run goes to its time limit, then its steady state is judged
+            if err < tol.features:
+                outcome, message = _judge_pose(plant.X_WC, sc.X_goal, tol, k * dt)
+                break
+            if k >= window and best[k] > 0.99 * best[k - window]:
+                outcome = "stall"
+                message = (f"t = {k * dt:.2f} s: ‖s̃‖ = {err:.3g} has not improved by 1 % in {tol.stall_window:g} s "
+                           f"(‖Ĵᵀs̃‖ = {log.gradient[k]:.3g})")
+                break
         if on_step is not None:
             on_step(k, plant, p)
         prev = (lin.s, lin.regressor(twist[:3]), lin.J_R @ twist[3:] + lin.s_f * cmd.f_rate)
         plant.step(cmd.qdot, min(max(f + cmd.f_rate * dt, f_min), f_max), dt)
     wall = time.perf_counter() - start
     last = k if outcome in ("behind-camera", "solver-failure") else k + 1
-    return Run(sc, log.trimmed(last), p_star[:, :2], outcome, message, wall)
+    log = log.trimmed(last)
+    if noisy and outcome == "timeout":
+        outcome, message = _judge_steady(log, sc)
+    return Run(sc, log, p_star[:, :2], outcome, message, wall)
+
+
+def steady_error(log: RunLog, X_goal: np.ndarray, window: float, dt: float) -> tuple[float, float]:
+    """RMS over the last ``window`` s of the largest-axis translation error (m) and of the rotation
+    error (rad) of the true camera pose."""
+    k = max(1, int(round(window / dt)))
+    errors = [pose_error(X, X_goal) for X in log.X_WC[-k:]]
+    translation = np.array([np.abs(e["translation"]).max() for e in errors])
+    rotation = np.array([e["angle"] for e in errors])
+    return float(np.sqrt(np.mean(translation ** 2))), float(np.sqrt(np.mean(rotation ** 2)))
+
+
+def _judge_steady(log: RunLog, sc: Scenario) -> tuple[str, str]:
+    """A noisy run reached its time limit: converged if its steady-state pose error is within tolerance."""
+    tol = sc.tolerances
+    translation, rotation = steady_error(log, sc.X_goal, tol.steady_window, sc.dt)
+    figures = (f"steady-state pose error (RMS over the last {tol.steady_window:g} s): translation "
+               f"{translation * 1e3:.3g} mm, rotation {rotation:.3g} rad")
+    if translation <= tol.translation and rotation <= tol.rotation:
+        return "converged", f"under pixel noise, {figures}"
+    return "not-settled", f"under pixel noise, {figures}: above the tolerance"
 
 
 def _judge_pose(X_WC: np.ndarray, X_goal: np.ndarray, tol: Tolerances, t: float) -> tuple[str, str]:

@@ -46,10 +46,12 @@ FACTORS: dict[str, dict[Any, dict[str, dict[str, Any]]]] = {
     "depth": {name: {"depth": {"estimator": name}} for name in ("fixed", "adaptive", "true")},
     "space": {name: {"features": {"space": name}} for name in ("three-point", "three-point-angle", "moment", "pixel")},
 }
+#: factors that take any number ≥ 0: name -> (section, key) of the experiment it sets
+NUMERIC_FACTORS = {"pixel_noise": ("sensing", "pixel_noise_px")}
 
 SCHEMA = {
     "": {"description": (string, ""), "base": (string, REQUIRED)},
-    "factors": {name: (lambda value, where: value, None) for name in FACTORS},
+    "factors": {name: (lambda value, where: value, None) for name in [*FACTORS, *NUMERIC_FACTORS]},
     "starts": {"count": (integer(), REQUIRED), "seed": (integer(), 0), "rotvec_min": (vector(3), REQUIRED),
                "rotvec_max": (vector(3), REQUIRED), "position_min": (vector(3), REQUIRED),
                "position_max": (vector(3), REQUIRED), "f_mm": (vector(2, positive=True), REQUIRED)},
@@ -57,11 +59,13 @@ SCHEMA = {
     "run": {key: (check, None) for key, (check, _) in EXPERIMENT_SCHEMA["run"].items()},
 }
 
-SUCCESS = ("a run succeeds when it converged (the true camera pose within tolerance) within its time limit, "
+SUCCESS = ("a run succeeds when it converged (the true camera pose within tolerance) within its time limit (under "
+           "pixel noise: its steady-state pose error, an RMS over the run's last seconds, within tolerance), "
            "lost no point from the image (once all points were inside, none left it) and kept every joint within "
            "its limits")
 
 COLUMNS = ("variant", "start", "seed", "success", "outcome", "message", "err_translation_mm", "err_rotation_rad",
+           "steady_translation_mm", "steady_rotation_rad",
            "time_s", "min_delta_px", "time_outside_image_s", "time_lost_s", "time_outside_margin_s", "joint_limit_steps",
            "final_f_mm", "slack_time_s", "solver_failures", "wall_s", "same_run_as")
 
@@ -103,13 +107,16 @@ def load_sweep(path: str | Path, count: int | None = None) -> Sweep:
     for name, values in data.get("factors", {}).items():
         if not isinstance(values, list) or not values:
             raise ConfigError(f"{path}: factors.{name} must be a non-empty list of values")
-        allowed = list(FACTORS[name])
         for value in values:
-            if value not in allowed:
-                raise ConfigError(f"{path}: factors.{name}: value {value!r} does not exist; allowed: {', '.join(map(str, allowed))}")
+            if name in NUMERIC_FACTORS:
+                if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
+                    raise ConfigError(f"{path}: factors.{name}: value {value!r} is not allowed; give numbers ≥ 0")
+            elif value not in FACTORS[name]:
+                raise ConfigError(f"{path}: factors.{name}: value {value!r} does not exist; allowed: "
+                                  f"{', '.join(map(str, FACTORS[name]))}")
         factors[name] = values
     if not factors:
-        raise ConfigError(f"{path}: [factors] is empty; give at least one factor ({', '.join(FACTORS)})")
+        raise ConfigError(f"{path}: [factors] is empty; give at least one factor ({', '.join([*FACTORS, *NUMERIC_FACTORS])})")
     st = cfg["starts"]
     n = count if count is not None else st["count"]
     if n < 1:
@@ -132,6 +139,10 @@ def overrides_of(variant: dict[str, Any], run: dict[str, Any]) -> dict[str, dict
     """The experiment overrides (section -> key -> value) of one variant under a sweep's [run] keys."""
     overrides: dict[str, dict[str, Any]] = {"run": dict(run)}
     for name, value in variant.items():
+        if name in NUMERIC_FACTORS:
+            section, key = NUMERIC_FACTORS[name]
+            overrides.setdefault(section, {})[key] = value
+            continue
         for section, values in FACTORS[name][value].items():
             overrides.setdefault(section, {}).update(values)
     return overrides
@@ -165,6 +176,7 @@ def run_task(base: str, variant: dict[str, Any], start: dict[str, Any], start_id
 
     overrides = overrides_of(variant, run)
     overrides["start"] = dict(start["start"])  # q: None drops a configured start.q
+    overrides.setdefault("sensing", {})["seed"] = start_id  # the same noise draws in every variant: paired
     row: dict[str, Any] = {"variant": variant_name(variant), "start": start_id, "seed": start_id}
     t0 = time.perf_counter()
     try:
@@ -178,7 +190,8 @@ def run_task(base: str, variant: dict[str, Any], start: dict[str, Any], start_id
     success = summary["outcome"] == "converged" and summary["time_lost_s"] == 0.0 and joint_steps == 0  # SUCCESS
     return {**row, "success": success, "outcome": summary["outcome"], "message": summary["message"],
             "err_translation_mm": max(final["err_x_mm"], final["err_y_mm"], final["err_z_mm"]),
-            "err_rotation_rad": final["rotation_rad"], "time_s": summary["time_s"],
+            "err_rotation_rad": final["rotation_rad"], "steady_translation_mm": summary["steady"]["translation_mm"],
+            "steady_rotation_rad": summary["steady"]["rotation_rad"], "time_s": summary["time_s"],
             "min_delta_px": summary["min_delta_px"], "time_outside_image_s": summary["time_outside_image_s"],
             "time_lost_s": summary["time_lost_s"],
             "time_outside_margin_s": summary["time_outside_margin_s"], "joint_limit_steps": joint_steps,
@@ -318,17 +331,18 @@ def summary_table(rows: Iterable[dict[str, Any]]) -> str:
     for row in rows:
         by_variant.setdefault(row["variant"], []).append(row)
     lines = ["| variant | runs | success | 95 % CI | lost a point | left a joint limit | error median / p95 (mm) | "
-             "convergence time median / p95 (s) |", "|---|---|---|---|---|---|---|---|"]
+             "steady-state error median (mm) | convergence time median / p95 (s) |", "|---|---|---|---|---|---|---|---|---|"]
     for name, group in by_variant.items():
         n, ok = len(group), sum(r["success"] for r in group)
         lo, hi = wilson(ok, n)
         err = np.array([r["err_translation_mm"] for r in group if r["err_translation_mm"] is not None])
+        steady = np.array([r["steady_translation_mm"] for r in group if r["steady_translation_mm"] is not None])
         conv = np.array([r["time_s"] for r in group if r["outcome"] == "converged"])
         lost = sum(1 for r in group if (r["time_lost_s"] or 0) > 0)
         joints = sum(1 for r in group if (r["joint_limit_steps"] or 0) > 0)
         q = lambda a, p: f"{np.percentile(a, p):.3g}" if len(a) else "–"  # noqa: E731
         lines.append(f"| {name} | {n} | {ok / n:.1%} | {lo:.1%}–{hi:.1%} | {lost} | {joints} | {q(err, 50)} / {q(err, 95)} | "
-                     f"{q(conv, 50)} / {q(conv, 95)} |")
+                     f"{q(steady, 50)} | {q(conv, 50)} / {q(conv, 95)} |")
     same = sorted({(r["variant"], r["same_run_as"]) for rows in by_variant.values() for r in rows if r.get("same_run_as")})
     if same:
         lines.append("\nSame runs (the controller does not read the factor that differs, so these ran once): "
