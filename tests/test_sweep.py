@@ -171,3 +171,17 @@ def test_pixel_noise_factor_is_paired_and_refuses_negative_values(tmp_path, caps
     path.write_text(good.replace("[0.0, 0.5]", "[-0.5]").replace("COUNT", "2").replace("T_MAX", "1.0"))
     assert main(["sweep", str(path), "--out", str(tmp_path / "bad")]) == 2
     assert "factors.pixel_noise: value -0.5 is not allowed; give numbers ≥ 0" in capsys.readouterr().err
+
+
+def test_on_ablation_visibility_the_qp_with_visibility_beats_the_pseudo_inverse_law_and_loses_no_point(tmp_path):
+    from dataclasses import replace
+
+    sweep = load_sweep("ablation-visibility", count=12)  # the first 12 of its seeded starts
+    sweep = replace(sweep, factors={"controller": ["pseudo-inverse", "qp"], "zoom": ["rule"], "visibility": [True]})
+    with ProcessPoolExecutor(2) as pool:
+        rows = run_sweep(sweep, pool, tmp_path, progress=False)
+    qp = [r for r in rows if r["variant"].startswith("controller=qp")]
+    law = [r for r in rows if r["variant"].startswith("controller=pseudo-inverse")]
+    assert len(qp) == len(law) == 12
+    assert sum(r["success"] for r in qp) > sum(r["success"] for r in law)
+    assert all(r["time_lost_s"] == 0.0 for r in qp) and any(r["time_lost_s"] > 0.0 for r in law)
