@@ -130,18 +130,21 @@ def bench_panda(steps: int = 5000, repeats: int = 0) -> None:
         bench_solvers(problems, experiment)
 
 
-def bench_sweep(name: str = "ablation-invariant", starts: int = 4, workers: int = 0) -> None:
-    """Runs per second of a fixed sweep inline (1 process) and on ``workers`` local processes (default:
-    all cores), and the parallel efficiency (runs/s on k ÷ (k × runs/s on 1)), measured in one call."""
+def bench_sweep(name: str = "ablation-visibility", starts: int = 4, workers: int = 0) -> None:
+    """Runs per second of a fixed sweep (its first ``starts`` starts) inline (1 process) and on ``workers``
+    local processes (default: all cores), the parallel efficiency (runs/s on k ÷ (k × runs/s on 1)),
+    measured in one call, and the time the whole sweep would take at the measured rate."""
     import os
     import tempfile
     from concurrent.futures import ProcessPoolExecutor
 
-    from .sweep import InlineExecutor, load_sweep, run_sweep
+    from .sweep import InlineExecutor, load_sweep, run_sweep, same_runs
 
     k = workers or os.cpu_count() or 1
+    full = load_sweep(name)
     sweep = load_sweep(name, count=starts)
-    runs = len(sweep.tasks())
+    distinct = sum(1 for variant, first in same_runs(sweep).items() if variant == first)
+    runs = distinct * starts  # variants that give the same runs run once
     rates = {}
     for label, make in (("1 process", InlineExecutor), (f"{k} processes", lambda: ProcessPoolExecutor(k))):
         with tempfile.TemporaryDirectory() as out, make() as executor:
@@ -151,3 +154,6 @@ def bench_sweep(name: str = "ablation-invariant", starts: int = 4, workers: int 
         print(f"{name} ({runs} runs): {label}: {rates[label]:.2f} runs/s")
     efficiency = rates[f"{k} processes"] / (k * rates["1 process"])
     print(f"parallel efficiency on {k} processes: {efficiency:.2f}")
+    total = distinct * len(full.starts)
+    print(f"projected: the whole {name} ({len(full.starts)} starts, {total} runs) in "
+          f"{total / rates[f'{k} processes'] / 60:.1f} min on {k} processes")
