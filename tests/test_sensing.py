@@ -1,5 +1,6 @@
-"""Pixel noise: seeded, unbiased draws of the configured σ; a noisy run is reproducible, is logged with the
-true image and is judged on its steady-state pose error."""
+"""Sensing and calibration: seeded pixel noise and quantization, frames at the camera rate delivered after
+their latency, a prediction that bridges the latency, the zoom encoder, a wrong K̂; noisy runs are
+reproducible, logged with the true image and judged on their steady state; bad input exits 2."""
 
 import numpy as np
 import pytest
@@ -10,15 +11,19 @@ from zoomvs.sensing import Sensing
 from zoomvs.simulation import simulate
 
 
+def _run(name, **overrides):
+    return simulate(load_experiment(name, overrides=overrides).scenario)
+
+
 def test_measured_pixels_have_the_configured_noise_and_are_reproducible():
     p = np.column_stack([np.full((20000, 2), 100.0), np.ones(20000)])
-    draws = Sensing(pixel_noise=0.5, seed=7).sensor().measure(p)
+    draws = Sensing(pixel_noise=0.5, seed=7).sensor(0.01).measure(p)
     noise = draws[:, :2] - p[:, :2]
     assert noise.std() == pytest.approx(0.5, rel=0.02) and abs(noise.mean()) < 0.01
     assert np.array_equal(draws[:, 2], p[:, 2])
-    assert np.array_equal(Sensing(pixel_noise=0.5, seed=7).sensor().measure(p), draws)
-    assert not np.array_equal(Sensing(pixel_noise=0.5, seed=8).sensor().measure(p), draws)
-    assert Sensing().sensor().measure(p) is p
+    assert np.array_equal(Sensing(pixel_noise=0.5, seed=7).sensor(0.01).measure(p), draws)
+    assert not np.array_equal(Sensing(pixel_noise=0.5, seed=8).sensor(0.01).measure(p), draws)
+    assert Sensing().sensor(0.01).measure(p) is p
 
 
 def test_a_noisy_run_is_reproducible_logs_the_true_image_and_is_judged_on_its_steady_state():
@@ -35,8 +40,48 @@ def test_a_noisy_run_is_reproducible_logs_the_true_image_and_is_judged_on_its_st
     assert a.outcome == "not-settled" and "steady-state pose error (RMS over the last 5 s)" in a.message
 
 
-def test_negative_pixel_noise_is_refused(tmp_path, capsys):
-    path = tmp_path / "noisy.toml"
-    path.write_text('extends = "paper-sim2"\n[sensing]\npixel_noise_px = -0.1\n')
+def test_quantized_pixels_lie_on_the_grid_and_the_encoder_reads_with_its_scale():
+    p = np.column_stack([np.linspace(0.0, 511.0, 40), np.linspace(3.3, 400.0, 40), np.ones(40)])
+    measured = Sensing(quantization=0.5).sensor(0.01).measure(p)
+    assert np.array_equal(measured[:, :2] / 0.5, np.round(measured[:, :2] / 0.5))
+    assert np.abs(measured[:, :2] - p[:, :2]).max() <= 0.25
+    assert Sensing(f_scale=1.1).sensor(0.01).read_focal_length(0.02) == pytest.approx(0.022)
+
+
+def test_frames_come_at_the_camera_rate_and_arrive_after_their_latency():
+    sensor = Sensing(camera_rate=30.0, latency_frames=1).sensor(0.001)
+    p, eps = np.ones((3, 3)), np.ones(3)
+    taken = [k for k in range(1000) if sensor.frame_due(k)]
+    assert len(taken) == 30 and taken[:3] == [0, 34, 67]  # the first step at or after t = j / 30 s
+    delivered = [(k, frame.k) for k in range(1000) if (frame := sensor.deliver(k, p, eps, 0.01)) is not None]
+    assert delivered[:3] == [(0, 0), (67, 34), (100, 67)]  # the first frame starts the servo; then one frame late
+
+
+def test_the_prediction_bridges_the_latency_that_holding_the_frame_does_not():
+    common = {"run": {"t_max": 12.0}, "depth": {"estimator": "true"}}  # isolate the image, not the depth estimate
+    base = _run("panda-qp", **common)
+    slow = {"camera_rate_hz": 10.0, "latency_s": 0.2}
+    held = _run("panda-qp", **common, sensing={**slow, "between_frames": "hold"})
+    predicted = _run("panda-qp", **common, sensing={**slow, "between_frames": "predict"})
+    gap = lambda run: np.abs(run.log.X_WC[:, :3, 3] - base.log.X_WC[:, :3, 3]).max()  # noqa: E731
+    assert gap(predicted) < 0.1 * gap(held)  # measured: 0.22 mm against 3.6 mm from the 100 Hz camera's path
+
+
+def test_with_a_wrong_intrinsics_model_the_invariant_servo_reaches_the_goal_and_pixel_ibvs_does_not():
+    calibration = {"ku_scale": 1.1, "u0_offset_px": 20.0}
+    assert _run("panda-qp", calibration=calibration).outcome == "converged"
+    assert _run("panda-qp", calibration=calibration, features={"space": "pixel"}).outcome != "converged"
+
+
+@pytest.mark.parametrize("sensing, message", [
+    ("pixel_noise_px = -0.1", "sensing.pixel_noise_px must be non-negative (got -0.1)"),
+    ("camera_rate_hz = 200.0", "sensing.camera_rate_hz = 200 must be in (0, 100] Hz: the camera cannot be faster than the control rate 1/dt"),
+    ("camera_rate_hz = 30.0\nlatency_s = 0.05", "sensing.latency_s = 0.05 s is not a whole number of frames at 30 Hz (1.5 frames); give a multiple of 0.0333333 s"),
+    ('between_frames = "guess"', "sensing.between_frames = 'guess' is not allowed; allowed: hold, predict"),
+])
+def test_bad_sensing_is_refused(tmp_path, capsys, sensing, message):
+    path = tmp_path / "sensing.toml"
+    path.write_text(f'extends = "paper-sim2"\n[sensing]\n{sensing}\n')
     assert main(["run", str(path)]) == 2
-    assert f"{path}: sensing.pixel_noise_px must be non-negative (got -0.1)" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert f"{path}: {message}" in err and len(err.strip().splitlines()) == 1, err

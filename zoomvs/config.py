@@ -9,7 +9,7 @@ found by name; any other file is found by path.
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -29,7 +29,7 @@ from .plant import FreeCameraPlant
 from .robot import Robot, load_robot, solve_ik
 from .depth import ESTIMATOR_NAMES, make_estimator
 from .errors import ConfigError, DepthInitializationError, GeometryError
-from .sensing import Sensing
+from .sensing import BETWEEN_FRAMES, Sensing, latency_in_frames
 from .schema import REQUIRED, boolean, choice, integer, number, string, string_list, validate, vector
 from .geometry import points_in_frame, pose, rotation_from_rotvec
 from .simulation import Scenario, Tolerances
@@ -100,8 +100,19 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[Any, str], Any], Any]]] = {
                    "joint_limits": (boolean, True), "joint_limit_gain": (number(positive=True), 0.5),
                    "solver": (string, "daqp"), "fallback_solver": (string, "proxqp")},
     "plant": {"type": (choice(("free-camera", "arm")), "free-camera"), "dofs": (integer((4, 6)), 4),
-              "robot": (string, None)},
-    "sensing": {"pixel_noise_px": (number(non_negative=True), 0.0), "seed": (integer(), 0)},
+              "robot": (string, None), "actuation": (choice(("velocity", "torque")), "velocity"),
+              # the torque plant's (zoomvs.torque): sub-step (s), tracking law, K (1/s), zoom lag τ_z (s)
+              "substep_s": (number(positive=True), 2.5e-4),
+              "tracking": (choice(("computed-torque", "pd-gravity")), "computed-torque"),
+              "velocity_gain": (number(positive=True), 100.0), "zoom_lag_s": (number(non_negative=True), 0.0)},
+    "sensing": {"pixel_noise_px": (number(non_negative=True), 0.0), "quantization_px": (number(non_negative=True), 0.0),
+                "camera_rate_hz": (number(positive=True), None), "latency_s": (number(non_negative=True), 0.0),
+                "between_frames": (choice(BETWEEN_FRAMES), "hold"), "f_noise_mm": (number(non_negative=True), 0.0),
+                "seed": (integer(), 0)},
+    # the controller's camera model K̂ differs from the true camera by these (the true camera is [camera])
+    "calibration": {"ku_scale": (number(positive=True), 1.0), "kv_scale": (number(positive=True), 1.0),
+                    "u0_offset_px": (number(), 0.0), "v0_offset_px": (number(), 0.0), "skew_deg": (number(), 0.0),
+                    "f_scale": (number(positive=True), 1.0)},
     "run": {"dt": (number(positive=True), 0.01), "t_max": (number(positive=True), 60.0),
             "report_time": (number(non_negative=True), 22.0), "tol_features": (number(positive=True), 1e-6),
             "tol_translation": (number(positive=True), 1e-4), "tol_rotation": (number(positive=True), 1e-4),
@@ -199,16 +210,26 @@ def _camera(cfg: dict, raw: dict, robot: Robot | None, path: Path) -> tuple[Zoom
         raise ConfigError(f"{path}: {exc}") from None
 
 
-def _plant(cfg: dict, camera: ZoomCamera, robot: Robot | None, f_start: float, path: Path):
+def _plant(cfg: dict, camera: ZoomCamera, f_rate_max: float, robot: Robot | None, f_start: float, path: Path):
     """(points_W, X_start, X_goal, make_plant). Free camera: [scene] points are world coordinates. Arm:
-    they are given in the desired camera frame C*, which is the camera frame at [goal] q."""
+    they are given in the desired camera frame C*, which is the camera frame at [goal] q; actuation =
+    "velocity" is :class:`ArmPlant`, "torque" a :class:`~zoomvs.torque.TorqueArmPlant` whose zoom motor
+    has the camera's rate limit ``f_rate_max`` (m/s)."""
     points = cfg["scene"]["points"] * cfg["scene"]["scale"]
+    plant = cfg["plant"]
+    torque = plant["actuation"] == "torque"
+    if torque:
+        if robot is None:
+            raise ConfigError(f"{path}: plant.actuation = \"torque\" needs an arm (plant.type = \"arm\")")
+        tau_max = robot.torque_limits(f"{path}: plant.actuation = \"torque\"")
+        if plant["substep_s"] > cfg["run"]["dt"]:
+            raise ConfigError(f"{path}: plant.substep_s = {plant['substep_s']:g} s must not exceed run.dt = {cfg['run']['dt']:g} s")
     if robot is None:
         for section in ("goal", "start"):
             if cfg[section]["q"] is not None:
                 raise ConfigError(f"{path}: {section}.q is for arm plants; a free camera takes a pose")
         X_start, X_goal = _pose(cfg["start"], f"{path}: [start]"), _pose(cfg["goal"], f"{path}: [goal]")
-        dofs = cfg["plant"]["dofs"]
+        dofs = plant["dofs"]
         return points, X_start, X_goal, lambda: FreeCameraPlant(X_start, f_start, dofs)
     if cfg["goal"]["q"] is None:
         raise ConfigError(f"{path}: goal.q (the joint configuration where the desired image is taken) is required for an arm")
@@ -224,7 +245,14 @@ def _plant(cfg: dict, camera: ZoomCamera, robot: Robot | None, f_start: float, p
             raise ConfigError(f"{path}: [start]: the start camera pose is not reachable by {robot.name} within its "
                               f"joint limits (inverse-kinematics residual {residual:.3g}); give start.q instead")
     X_start = robot.camera_pose(q_start)
-    return points_W, X_start, X_goal, lambda: ArmPlant(robot, q_start, f_start)
+    if not torque:
+        return points_W, X_start, X_goal, lambda: ArmPlant(robot, q_start, f_start)
+    from .torque import TorqueArmPlant, ZoomMotor
+
+    def make_plant() -> TorqueArmPlant:
+        zoom = ZoomMotor(f_start, camera.f_range, f_rate_max, plant["zoom_lag_s"])
+        return TorqueArmPlant(robot, q_start, zoom, tau_max, plant["tracking"], plant["velocity_gain"], plant["substep_s"])
+    return points_W, X_start, X_goal, make_plant
 
 
 def _controller(cfg: dict, law: str, camera: ZoomCamera, f_rate_max: float, zoom, robot: Robot | None, path: Path):
@@ -267,7 +295,7 @@ def load_experiment(name_or_path: str, controller: str | None = None,
     camera, f_rate_max = _camera(cfg, raw, robot, path)
     f_start = camera.check_focal_length(cfg["start"]["f_mm"] * 1e-3, f"{path}: start.f_mm")
     f_goal = camera.check_focal_length(cfg["goal"]["f_mm"] * 1e-3, f"{path}: goal.f_mm")
-    points, X_start, X_goal, make_plant = _plant(cfg, camera, robot, f_start, path)
+    points, X_start, X_goal, make_plant = _plant(cfg, camera, f_rate_max, robot, f_start, path)
 
     feat = cfg["features"]
     options = {"max_condition": feat["max_condition"], "angle_weight": feat["angle_weight"]} \
@@ -317,9 +345,32 @@ def load_experiment(name_or_path: str, controller: str | None = None,
         tolerances=Tolerances(run["tol_features"], run["tol_translation"], run["tol_rotation"], run["stall_window"],
                               run["steady_window"]),
         description=cfg[""]["description"], settings=cfg, robot=robot, estimator=depth["estimator"],
-        sensing=Sensing(cfg["sensing"]["pixel_noise_px"], cfg["sensing"]["seed"]))
+        sensing=_sensing(cfg, run["dt"], path), camera_model=_camera_model(cfg["calibration"], camera, path))
     paper = cfg["paper"] if cfg["paper"]["label"] else None
     return Experiment(path.stem, path, scenario, cfg[""]["group"], paper, cfg[""]["compare"], robot)
+
+
+def _sensing(cfg: dict[str, Any], dt: float, path: Path) -> Sensing:
+    sen, cal = cfg["sensing"], cfg["calibration"]
+    rate = sen["camera_rate_hz"]
+    sensing = Sensing(pixel_noise=sen["pixel_noise_px"], quantization=sen["quantization_px"], camera_rate=rate,
+                      latency_frames=latency_in_frames(sen["latency_s"], rate or 1.0 / dt, str(path)),
+                      between_frames=sen["between_frames"], f_scale=cal["f_scale"], f_noise=sen["f_noise_mm"] * 1e-3,
+                      seed=sen["seed"])
+    sensing.check_rate(dt, str(path))
+    return sensing
+
+
+def _camera_model(cal: dict[str, Any], camera: ZoomCamera, path: Path) -> ZoomCamera | None:
+    """The controller's K̂: the camera with the [calibration] errors, or None if there are none."""
+    if (cal["ku_scale"], cal["kv_scale"], cal["u0_offset_px"], cal["v0_offset_px"], cal["skew_deg"]) == (1.0, 1.0, 0.0, 0.0, 0.0):
+        return None
+    try:
+        return replace(camera, ku=camera.ku * cal["ku_scale"], kv=camera.kv * cal["kv_scale"],
+                       u0=camera.u0 + cal["u0_offset_px"], v0=camera.v0 + cal["v0_offset_px"],
+                       theta=camera.theta + np.deg2rad(cal["skew_deg"]))
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: [calibration]: {exc}") from None
 
 
 def _initial_inverse_depths(depth: dict[str, Any], points: np.ndarray, X_start: np.ndarray, path: Path) -> np.ndarray:

@@ -15,10 +15,11 @@ import numpy as np
 
 from .camera import ZoomCamera
 from .control import QPError, StepInput
-from .depth import DepthEstimator, DepthObservation
+from .depth import DepthEstimator
 from .errors import GeometryError
 from .geometry import points_in_frame, pose_error
-from .sensing import Sensing, Sensor
+from .perception import Perception
+from .sensing import Sensing
 from .spaces import FeatureSpace, linearize
 from .zoom import FixedZoom, ZoomRule
 
@@ -68,7 +69,8 @@ class Scenario:
     settings: dict | None = None  #: the validated experiment configuration, if built from a file
     robot: object = None  #: the arm's Robot, None for a free camera
     estimator: str = ""  #: name of the depth estimator make_estimator builds
-    sensing: Sensing = field(default_factory=Sensing)  #: what the controller measures of the image
+    sensing: Sensing = field(default_factory=Sensing)  #: what the controller measures of the image and the lens
+    camera_model: ZoomCamera | None = None  #: the controller's K̂(f) if it differs from the camera (calibration error)
 
     def desired_image(self) -> np.ndarray:
         return self.camera.project(points_in_frame(self.X_goal, self.points_W), self.f_goal)
@@ -136,23 +138,23 @@ class Observation:
     lin: object  #: Linearization at p̃
     eps_true: np.ndarray
     p_true: np.ndarray  #: true pixels p (n×3)
+    f: float  #: the focal length the controller reads (encoder f̂)
 
 
-def observe(sc: Scenario, plant, sensor: Sensor | None = None) -> Observation:
-    """Project the target with the plant's camera pose and focal length and measure it with ``sensor``
-    (exact if None); raises GeometryError if a point is behind the camera."""
+def observe(sc: Scenario, plant) -> Observation:
+    """The exact observation (no sensing effects) at the plant's camera pose and focal length; raises
+    GeometryError if a point is behind the camera."""
     P_C = points_in_frame(plant.X_WC, sc.points_W)
     K = sc.camera.intrinsics(plant.f)
-    p_true = sc.camera.project(P_C, plant.f, K)
-    p = p_true if sensor is None else sensor.measure(p_true)
-    return Observation(P_C, p, linearize(sc.space, p, K, plant.f), 1.0 / P_C[:, 2], p_true)
+    p = sc.camera.project(P_C, plant.f, K)
+    return Observation(P_C, p, linearize(sc.space, p, K, plant.f), 1.0 / P_C[:, 2], p, plant.f)
 
 
 def step_input(sc: Scenario, plant, obs: Observation, s_tilde: np.ndarray, eps_hat: np.ndarray) -> StepInput:
     """The controller's input for an observation and a depth estimate."""
     J_p = obs.lin.pixel_jacobian(eps_hat)
     return StepInput(s_tilde, obs.lin.ds_dp @ J_p, obs.lin.s_f, J_p, obs.p, obs.lin.d, plant.camera_jacobian(),
-                     getattr(plant, "q", None), plant.f, sc.camera.border_distance(obs.p), sc.dt)
+                     getattr(plant, "q", None), obs.f, sc.camera.border_distance(obs.p), sc.dt)
 
 
 def simulate(sc: Scenario, on_step=None) -> Run:
@@ -164,32 +166,28 @@ def simulate(sc: Scenario, on_step=None) -> Run:
     s_star = space.features(p_star)
     plant = sc.make_plant()
     estimator: DepthEstimator = sc.make_estimator()
-    sensor, noisy = sc.sensing.sensor(), sc.sensing.noisy
+    noisy = sc.sensing.noisy
     q = getattr(plant, "q", None)
     dt, n = sc.dt, len(sc.points_W)
     steps = int(round(sc.t_max / dt)) + 1
     log = RunLog.allocate(steps, n, len(s_star), 0 if q is None else len(q), plant.nv)
     best = np.empty(steps)  # best ‖s̃‖ so far, for the stall test
     window = max(1, int(round(tol.stall_window / dt)))
-    outcome, message, prev = "timeout", f"time limit {sc.t_max:g} s reached", None
+    outcome, message = "timeout", f"time limit {sc.t_max:g} s reached"
+    perception = Perception(sc, estimator, s_star, steps)
     f_min, f_max = sc.camera.f_range
+    f_scale = sc.sensing.f_scale
     start = time.perf_counter()
     k = 0
     for k in range(steps):
         f = plant.f
         try:
-            obs = observe(sc, plant, sensor)
+            obs = perception.view(k, plant, log.twist, log.f_rate)
         except GeometryError as exc:
             outcome, message = "behind-camera", f"t = {k * dt:.2f} s: {exc}"
             break
-        lin, p, eps_true = obs.lin, obs.p, obs.eps_true
+        lin, p, eps_true, eps_hat = obs.lin, obs.p, obs.eps_true, estimator.eps
         s_tilde = space.error(lin.s, s_star)
-        if prev is None:
-            depth_obs = DepthObservation(s_tilde, eps_true)
-        else:
-            s_prev, W_prev, known_prev = prev
-            depth_obs = DepthObservation(s_tilde, eps_true, space.error(lin.s, s_prev) / dt, W_prev, known_prev, dt)
-        eps_hat = estimator.update(depth_obs)
         inp = step_input(sc, plant, obs, s_tilde, eps_hat)
         try:
             cmd = sc.controller.command(inp)
@@ -221,9 +219,11 @@ def simulate(sc: Scenario, on_step=None) -> Run:
                            f"(‖Ĵᵀs̃‖ = {log.gradient[k]:.3g})")
                 break
         if on_step is not None:
-            on_step(k, plant, p)
-        prev = (lin.s, lin.regressor(twist[:3]), lin.J_R @ twist[3:] + lin.s_f * cmd.f_rate)
-        plant.step(cmd.qdot, min(max(f + cmd.f_rate * dt, f_min), f_max), dt)
+            on_step(k, plant, obs.p_true)
+        perception.advance(k, inp.J_p, lin.d, twist, cmd.f_rate / obs.f)
+        # the lens is driven to the encoder reading f̂ + ḟ dt, which is the true f = (f̂ + ḟ dt) / c_f
+        f_next = (obs.f + cmd.f_rate * dt) / f_scale
+        plant.step(cmd.qdot, min(max(f_next, f_min), f_max), dt)
     wall = time.perf_counter() - start
     last = k if outcome in ("behind-camera", "solver-failure") else k + 1
     log = log.trimmed(last)
