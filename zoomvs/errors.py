@@ -17,3 +17,7 @@ class GeometryError(ZoomvsError, ValueError):
 
 class DepthInitializationError(ZoomvsError, ValueError):
     """The initial inverse-depth estimates cannot drive the servo (e.g. all equal with a three-point space)."""
+
+
+class TargetLost(GeometryError):
+    """Too few target points are visible for the feature space."""

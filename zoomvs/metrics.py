@@ -13,7 +13,7 @@ def _pose_figures(run: Run, k: int) -> dict[str, float]:
     x, y, z = np.abs(e["translation"]) * 1e3
     return {"t": float(run.log.t[k]), "err_x_mm": float(x), "err_y_mm": float(y), "err_z_mm": float(z),
             "yaw_rad": abs(e["yaw"]), "tilt_rad": e["tilt"], "rotation_rad": e["angle"],
-            "f_mm": float(run.log.f[k] * 1e3), "error_norm": float(np.linalg.norm(run.log.s_tilde[k]))}
+            "f_mm": float(run.log.f[k] * 1e3), "error_norm": float(run.log.error_norm[k])}
 
 
 def _time_lost(outside: np.ndarray, dt: float) -> float:

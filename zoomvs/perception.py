@@ -6,27 +6,47 @@ frame's features and linearization ("hold"), or predicts the image from its own 
     p̂_k = p̃(k_c) + Σ_{i=k_c}^{k−1} ṗ̂_i dt,   ṗ̂_i = J_p(p̂_i, ε̂) v_i + (p̂_i − c) ζ_i,
 
 with k_c the step the newest delivered frame was taken at, so the prediction also bridges the latency.
-The depth estimator runs once per delivered frame, on the feature change between consecutive frames
-and the mean commanded twist and zoom rate between them. The controller's camera model K̂ (calibration)
+Points outside the image are not measured: the features are those of the visible subset, with its own
+desired features (:func:`~zoomvs.spaces.subset.restrict`; the three-point space picks new references if
+one of its own is lost). The depth estimator runs once per delivered frame, on the feature change
+between consecutive frames of the same visible subset and the mean commanded twist and zoom rate
+between them; the depths of points not seen keep their estimates. The controller's camera model K̂ (calibration)
 and the encoder's reading f̂ are used throughout; only the true projection uses the true camera.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .depth import DepthEstimator, DepthObservation
+from .errors import GeometryError, TargetLost
 from .geometry import points_in_frame
 from .sensing import Frame
-from .spaces import Linearization, linearize
+from .spaces import FeatureSpace, Linearization, linearize
+from .spaces.subset import restrict
+
+
+@dataclass(slots=True)
+class FrameView:
+    """The features of one delivered frame: the space and desired features of its visible points."""
+
+    space: FeatureSpace
+    s_star: np.ndarray
+    points: np.ndarray | None  #: indices of the visible points (None: all)
+    lin: Linearization
 
 
 class Perception:
     def __init__(self, sc, estimator: DepthEstimator, s_star: np.ndarray, steps: int) -> None:
-        self.sc, self.space, self.estimator, self.s_star = sc, sc.space, estimator, s_star
+        self.sc, self.estimator = sc, estimator
         self.model = sc.camera_model or sc.camera  #: K̂(f): what the controller believes the camera is
         self.sensor = sc.sensing.sensor(sc.dt)
-        self.last: tuple[Frame, Linearization] | None = None  #: the newest delivered frame
+        self.p_star = sc.desired_image()
+        self.subsets: dict[tuple[int, ...], tuple[FeatureSpace, np.ndarray]] = {(): (sc.space, s_star)}
+        self.events: list[str] = []  #: changes of the visible subset and of the references, with their times
+        self.last: tuple[Frame, FrameView] | None = None  #: the newest delivered frame
         predict = sc.sensing.between_frames == "predict"
         #: M_k = Σ_{i<k} ṗ̂_i dt, the predicted pixel motion since the start (predict only)
         self.motion = np.zeros((steps + 1, len(sc.points_W), 2)) if predict else None
@@ -44,32 +64,82 @@ class Perception:
         f_read = self.sensor.read_focal_length(plant.f)
         frame = self.sensor.deliver(k, p_true, eps_true, f_read)
         if frame is not None:
-            lin = linearize(self.space, frame.p, self.model.intrinsics(frame.f), frame.f)
-            self._update_depth(frame, lin, twists, f_rates)
-            self.last = (frame, lin)
-        frame, lin = self.last
-        p = frame.p
+            view = self._frame_view(frame)
+            self._update_depth(frame, view, twists, f_rates)
+            self.last = (frame, view)
+        frame, view = self.last
+        p, lin = frame.p if view.points is None else frame.p[view.points], view.lin
         if self.motion is not None and k > frame.k:
-            p = frame.p.copy()
-            p[:, :2] += self.motion[k] - self.motion[frame.k]
-            lin = linearize(self.space, p, self.model.intrinsics(f_read), f_read)
-        return Observation(P_C, p, lin, eps_true, p_true, f_read)
+            motion = self.motion[k] - self.motion[frame.k]
+            p = p.copy()
+            p[:, :2] += motion if view.points is None else motion[view.points]
+            lin = linearize(view.space, p, self.model.intrinsics(f_read), f_read)
+        return Observation(P_C, p, lin, eps_true, p_true, f_read, view.space, view.s_star, view.points)
 
-    def advance(self, k: int, J_p: np.ndarray, d: np.ndarray, twist: np.ndarray, zeta: float) -> None:
-        """Integrate the predicted pixel motion over step k (predict only): ṗ̂ = J_p v + d ζ."""
+    def advance(self, k: int, obs, J_p: np.ndarray, twist: np.ndarray, zeta: float) -> None:
+        """Integrate the predicted pixel motion of the points in view over step k (predict only):
+        ṗ̂ = J_p v + d ζ."""
         if self.motion is not None:
-            rate = J_p @ twist + d * zeta
-            self.motion[k + 1] = self.motion[k] + rate.reshape(-1, 2) * self.sc.dt
+            rate = (J_p @ twist + obs.lin.d * zeta).reshape(-1, 2) * self.sc.dt
+            self.motion[k + 1] = self.motion[k]
+            if obs.points is None:
+                self.motion[k + 1] += rate
+            else:
+                self.motion[k + 1, obs.points] += rate
 
-    def _update_depth(self, frame: Frame, lin: Linearization, twists: np.ndarray, f_rates: np.ndarray) -> None:
-        s_tilde = self.space.error(lin.s, self.s_star)
-        if self.last is None:
+    def _frame_view(self, frame: Frame) -> FrameView:
+        """Features of a frame's visible points; raises TargetLost if too few are visible."""
+        sc = self.sc
+        u, v = frame.p_true[:, 0], frame.p_true[:, 1]
+        inside = (u >= 0) & (u <= sc.camera.width) & (v >= 0) & (v <= sc.camera.height)
+        points = None if inside.all() else np.flatnonzero(inside)
+        key = () if points is None else tuple(points.tolist())
+        if key not in self.subsets:
+            try:
+                space = restrict(sc.space, points, self.p_star, frame.p, self._references())
+            except GeometryError as exc:
+                raise TargetLost(f"t = {frame.k * sc.dt:.2f} s: {exc}") from None
+            self.subsets[key] = (space, space.features(self.p_star[points]))
+        space, s_star = self.subsets[key]
+        if self.last is None or key != self._key(self.last[1]):
+            seen = "all points" if points is None else f"points {', '.join(str(i + 1) for i in points)}"
+            seen += " in view"
+            refs = getattr(space, "references", None)
+            if refs is not None:
+                original = refs if points is None else [int(points[r]) for r in refs]
+                seen += f"; references {', '.join(str(i + 1) for i in original)}"
+            self.events.append(f"t = {frame.k * sc.dt:.2f} s: {seen}")
+        p = frame.p if points is None else frame.p[points]
+        return FrameView(space, s_star, points, linearize(space, p, self.model.intrinsics(frame.f), frame.f))
+
+    def _references(self) -> tuple[int, ...] | None:
+        """The three-point references in use, as target indices (None for other spaces or before the start)."""
+        if self.last is None or not hasattr(self.last[1].space, "references"):
+            return None
+        view = self.last[1]
+        refs = view.space.references
+        return tuple(refs) if view.points is None else tuple(int(view.points[r]) for r in refs)
+
+    @staticmethod
+    def _key(view: FrameView) -> tuple[int, ...]:
+        return () if view.points is None else tuple(view.points.tolist())
+
+    def _update_depth(self, frame: Frame, view: FrameView, twists: np.ndarray, f_rates: np.ndarray) -> None:
+        lin = view.lin
+        s_tilde = view.space.error(lin.s, view.s_star)
+        if self.last is None or self._key(self.last[1]) != self._key(view):  # a new subset: no feature change to read
             self.estimator.update(DepthObservation(s_tilde, frame.eps_true))
             return
-        before, lin_before = self.last
+        before, view_before = self.last
+        lin_before = view_before.lin
         span = slice(before.k, frame.k)
         dt = (frame.k - before.k) * self.sc.dt
         v, f_rate = twists[span].mean(axis=0), f_rates[span].mean()
+        W = lin_before.regressor(v[:3])
+        if view.points is not None:  # columns of the points not seen are zero: their depths keep their estimates
+            W_all = np.zeros((len(W), len(frame.eps_true)))
+            W_all[:, view.points] = W
+            W = W_all
         self.estimator.update(DepthObservation(
-            s_tilde, frame.eps_true, self.space.error(lin.s, lin_before.s) / dt, lin_before.regressor(v[:3]),
+            s_tilde, frame.eps_true, view.space.error(lin.s, lin_before.s) / dt, W,
             lin_before.J_R @ v[3:] + lin_before.s_f * f_rate, dt))

@@ -68,7 +68,8 @@ class Frame:
     """One delivered frame: the control step it was taken at and what it measured."""
 
     k: int
-    p: np.ndarray  #: measured pixels p̃ (n×3)
+    p: np.ndarray  #: measured pixels p̃ (n×3); rows of points outside the image are not read
+    p_true: np.ndarray  #: true pixels (n×3): which points are inside the image
     eps_true: np.ndarray  #: true inverse depths when it was taken (read only by the true-depth ablation)
     f: float  #: encoder reading f̂ when it was taken
 
@@ -106,7 +107,7 @@ class Sensor:
         starts on it, with the arm at rest since it was taken."""
         if not self.frame_due(k):
             return None
-        frame = Frame(k, self.measure(p), eps_true, f_read)
+        frame = Frame(k, self.measure(p), p, eps_true, f_read)
         if k == 0:
             return frame
         self.in_flight.append(frame)

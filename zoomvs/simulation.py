@@ -16,7 +16,7 @@ import numpy as np
 from .camera import ZoomCamera
 from .control import QPError, StepInput
 from .depth import DepthEstimator
-from .errors import GeometryError
+from .errors import GeometryError, TargetLost
 from .geometry import points_in_frame, pose_error
 from .perception import Perception
 from .sensing import Sensing
@@ -27,6 +27,7 @@ from .zoom import FixedZoom, ZoomRule
 OUTCOMES = {
     "converged": "‖s̃‖ reached its tolerance and the true camera pose error is within tolerance",
     "pose-mismatch": "‖s̃‖ reached its tolerance but the camera pose did not (the features cannot see the remaining error)",
+    "target-lost": "too few target points were in view for the feature space",
     "not-settled": "under pixel noise, the steady-state pose error at the time limit is above tolerance",
     "stall": "‖s̃‖ stopped decreasing while still large (a false equilibrium of the servo)",
     "timeout": "the time limit was reached before ‖s̃‖ reached its tolerance",
@@ -112,7 +113,7 @@ class RunLog:
 
     @property
     def error_norm(self) -> np.ndarray:
-        return np.linalg.norm(self.s_tilde, axis=1)
+        return np.sqrt(np.nansum(self.s_tilde ** 2, axis=1))  # NaN pads the rows of fewer features
 
 
 @dataclass
@@ -123,6 +124,7 @@ class Run:
     outcome: str
     message: str
     wall_time: float
+    events: list[str] = field(default_factory=list)  #: changes of the points in view (and of the references)
 
     @property
     def success(self) -> bool:
@@ -139,6 +141,9 @@ class Observation:
     eps_true: np.ndarray
     p_true: np.ndarray  #: true pixels p (n×3)
     f: float  #: the focal length the controller reads (encoder f̂)
+    space: FeatureSpace  #: the space of the points in view (the scenario's if all are)
+    s_star: np.ndarray  #: its desired features
+    points: np.ndarray | None = None  #: indices of the points in view (None: all); p and lin are theirs
 
 
 def observe(sc: Scenario, plant) -> Observation:
@@ -147,12 +152,13 @@ def observe(sc: Scenario, plant) -> Observation:
     P_C = points_in_frame(plant.X_WC, sc.points_W)
     K = sc.camera.intrinsics(plant.f)
     p = sc.camera.project(P_C, plant.f, K)
-    return Observation(P_C, p, linearize(sc.space, p, K, plant.f), 1.0 / P_C[:, 2], p, plant.f)
+    return Observation(P_C, p, linearize(sc.space, p, K, plant.f), 1.0 / P_C[:, 2], p, plant.f, sc.space,
+                       sc.space.features(sc.desired_image()))
 
 
 def step_input(sc: Scenario, plant, obs: Observation, s_tilde: np.ndarray, eps_hat: np.ndarray) -> StepInput:
-    """The controller's input for an observation and a depth estimate."""
-    J_p = obs.lin.pixel_jacobian(eps_hat)
+    """The controller's input for an observation and a depth estimate (of every point)."""
+    J_p = obs.lin.pixel_jacobian(eps_hat if obs.points is None else eps_hat[obs.points])
     return StepInput(s_tilde, obs.lin.ds_dp @ J_p, obs.lin.s_f, J_p, obs.p, obs.lin.d, plant.camera_jacobian(),
                      getattr(plant, "q", None), obs.f, sc.camera.border_distance(obs.p), sc.dt)
 
@@ -175,6 +181,7 @@ def simulate(sc: Scenario, on_step=None) -> Run:
     window = max(1, int(round(tol.stall_window / dt)))
     outcome, message = "timeout", f"time limit {sc.t_max:g} s reached"
     perception = Perception(sc, estimator, s_star, steps)
+    space_in_view, k_view = space, 0
     f_min, f_max = sc.camera.f_range
     f_scale = sc.sensing.f_scale
     start = time.perf_counter()
@@ -183,11 +190,14 @@ def simulate(sc: Scenario, on_step=None) -> Run:
         f = plant.f
         try:
             obs = perception.view(k, plant, log.twist, log.f_rate)
+        except TargetLost as exc:
+            outcome, message = "target-lost", str(exc)
+            break
         except GeometryError as exc:
             outcome, message = "behind-camera", f"t = {k * dt:.2f} s: {exc}"
             break
-        lin, p, eps_true, eps_hat = obs.lin, obs.p, obs.eps_true, estimator.eps
-        s_tilde = space.error(lin.s, s_star)
+        lin, eps_true, eps_hat = obs.lin, obs.eps_true, estimator.eps
+        s_tilde = obs.space.error(lin.s, obs.s_star)
         inp = step_input(sc, plant, obs, s_tilde, eps_hat)
         try:
             cmd = sc.controller.command(inp)
@@ -200,27 +210,30 @@ def simulate(sc: Scenario, on_step=None) -> Run:
         err = math.sqrt(s_tilde @ s_tilde)
         gradient = J.T @ s_tilde
         log.t[k], log.X_WC[k], log.f[k], log.f_rate[k] = k * dt, plant.X_WC, f, cmd.f_rate
-        log.p[k], log.s_tilde[k], log.eps_hat[k], log.eps_true[k] = obs.p_true[:, :2], s_tilde, eps_hat, eps_true
+        log.p[k], log.eps_hat[k], log.eps_true[k] = obs.p_true[:, :2], eps_hat, eps_true
+        log.s_tilde[k, :len(s_tilde)], log.s_tilde[k, len(s_tilde):] = s_tilde, np.nan  # fewer features with points out of view
         log.twist[k], log.gradient[k] = twist, math.sqrt(gradient @ gradient)
-        log.delta[k] = delta if obs.p_true is p else sc.camera.border_distance(obs.p_true)
+        log.delta[k] = delta if obs.p_true is obs.p else sc.camera.border_distance(obs.p_true)
         if q is not None:
             log.q[k] = q
         log.qdot[k], log.slack[k], log.solve_time[k] = cmd.qdot, cmd.slack, cmd.solve_time
         log.active_rows[k], log.limits_active[k], log.solver_failures[k] = cmd.active_rows, cmd.limits_active, cmd.solver_failures
         log.zoom_limited[k] = cmd.zoom_limited
-        best[k] = err if k == 0 else min(err, best[k - 1])
+        if obs.space is not space_in_view:  # other features: the stall test starts afresh
+            space_in_view, k_view = obs.space, k
+        best[k] = err if k == k_view else min(err, best[k - 1])
         if not noisy:  # under noise ‖s̃‖ has a floor: the run goes to its time limit, then its steady state is judged
             if err < tol.features:
                 outcome, message = _judge_pose(plant.X_WC, sc.X_goal, tol, k * dt)
                 break
-            if k >= window and best[k] > 0.99 * best[k - window]:
+            if k - k_view >= window and best[k] > 0.99 * best[k - window]:
                 outcome = "stall"
                 message = (f"t = {k * dt:.2f} s: ‖s̃‖ = {err:.3g} has not improved by 1 % in {tol.stall_window:g} s "
                            f"(‖Ĵᵀs̃‖ = {log.gradient[k]:.3g})")
                 break
         if on_step is not None:
             on_step(k, plant, obs.p_true)
-        perception.advance(k, inp.J_p, lin.d, twist, cmd.f_rate / obs.f)
+        perception.advance(k, obs, inp.J_p, twist, cmd.f_rate / obs.f)
         # the lens is driven to the encoder reading f̂ + ḟ dt, which is the true f = (f̂ + ḟ dt) / c_f
         f_next = (obs.f + cmd.f_rate * dt) / f_scale
         plant.step(cmd.qdot, min(max(f_next, f_min), f_max), dt)
@@ -229,7 +242,7 @@ def simulate(sc: Scenario, on_step=None) -> Run:
     log = log.trimmed(last)
     if noisy and outcome == "timeout":
         outcome, message = _judge_steady(log, sc)
-    return Run(sc, log, p_star[:, :2], outcome, message, wall)
+    return Run(sc, log, p_star[:, :2], outcome, message, wall, perception.events)
 
 
 def steady_error(log: RunLog, X_goal: np.ndarray, window: float, dt: float) -> tuple[float, float]:
