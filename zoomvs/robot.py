@@ -1,10 +1,10 @@
 """Robot + eye-in-hand camera descriptions (``robots/*.toml``) and their Pinocchio models.
 
 A description names the URDF source (an example-robot-data model or a URDF path), the joints to lock,
-the home configuration, and the camera: its parent frame, the hand-eye transform X_PC (camera C in the
-parent frame P; camera axes x right, y down, z optical axis), intrinsics, lens range and zoom-rate
-limit. Loading adds an operational frame ``zoomvs_camera`` to the (reduced) model. Adding a robot is
-adding one file.
+the home configuration, optional torque limits (overriding the URDF's effort limits) and the camera: its
+parent frame, the hand-eye transform X_PC (camera C in the parent frame P; camera axes x right, y down,
+z optical axis), intrinsics, lens range and zoom-rate limit. Loading adds an operational frame
+``zoomvs_camera`` to the (reduced) model. Adding a robot is adding one file.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ SCHEMA = {
     "": {"description": (string, "")},
     "model": {"source": (choice(("example-robot-data", "urdf")), REQUIRED), "name": (string, None),
               "urdf": (string, None), "package_dirs": (string_list, []), "locked_joints": (string_list, []),
-              "home": (vector(None), REQUIRED)},
+              "home": (vector(None), REQUIRED), "torque_limits": (vector(None, positive=True), None)},
     "camera": {"parent_frame": (string, REQUIRED), "hand_eye_translation": (vector(3), np.zeros(3)),
                "hand_eye_rotvec": (vector(3), np.zeros(3)), "ku": (number(positive=True), 20000.0),
                "kv": (number(positive=True), 20000.0), "u0": (number(), 256.0), "v0": (number(), 256.0),
@@ -59,6 +59,7 @@ class Robot:
     q_min: np.ndarray
     q_max: np.ndarray
     v_max: np.ndarray
+    tau_max: np.ndarray  #: N·m: [model] torque_limits, else the URDF's effort limits (0 where it gives none)
 
     def camera_pose(self, q: np.ndarray) -> np.ndarray:
         """X_WC at configuration q."""
@@ -82,6 +83,16 @@ class Robot:
             detail = ", ".join(f"{n} = {q[i]:.4g} not in [{self.q_min[i]:.4g}, {self.q_max[i]:.4g}]" for n, i in zip(names, bad))
             raise ConfigError(f"{what} is outside the joint limits: {detail}")
         return q
+
+    def torque_limits(self, what: str) -> np.ndarray:
+        """τ_max (N·m, one per joint); a ConfigError naming the joints without one (only a torque plant
+        needs them)."""
+        missing = [self.model.names[int(i) + 1] for i in np.flatnonzero(self.tau_max <= 0)]
+        if missing:
+            joints = ", ".join(list(self.model.names)[1:])
+            raise ConfigError(f"{what}: the URDF of robot {self.name!r} gives no torque limit for {', '.join(missing)}; "
+                              f"set [model] torque_limits = [...] (N·m, one per joint: {joints}) in {self.path}")
+        return self.tau_max
 
 
 def available_robots() -> list[str]:
@@ -166,10 +177,15 @@ def load_robot(name_or_path: str) -> Robot:
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
 
+    tau_max = cfg["model"]["torque_limits"]
+    if tau_max is not None and len(tau_max) != model.nv:
+        raise ConfigError(f"{path}: model.torque_limits has {len(tau_max)} values but the model has {model.nv} "
+                          f"joints ({', '.join(list(model.names)[1:])})")
     robot = Robot(name=path.stem, description=cfg[""]["description"], path=path, spec=cfg["model"], model=model,
                   camera_frame=camera_frame, camera=camera, f_rate_max=cam_cfg["f_rate_max_mm_s"] * 1e-3,
                   home=np.zeros(model.nq), q_min=model.lowerPositionLimit.copy(),
-                  q_max=model.upperPositionLimit.copy(), v_max=model.velocityLimit.copy())
+                  q_max=model.upperPositionLimit.copy(), v_max=model.velocityLimit.copy(),
+                  tau_max=model.effortLimit.copy() if tau_max is None else tau_max)
     if model.nq != model.nv:
         raise ConfigError(f"{path}: only arms of revolute/prismatic joints are supported (nq = {model.nq} ≠ nv = {model.nv})")
     if not np.all(robot.v_max > 0):
