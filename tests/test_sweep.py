@@ -170,7 +170,7 @@ def test_pixel_noise_factor_is_paired_and_refuses_negative_values(tmp_path, caps
     assert noisy[0]["steady_translation_mm"] != noisy[1]["steady_translation_mm"]  # each start has its own draws
     path.write_text(good.replace("[0.0, 0.5]", "[-0.5]").replace("COUNT", "2").replace("T_MAX", "1.0"))
     assert main(["sweep", str(path), "--out", str(tmp_path / "bad")]) == 2
-    assert "factors.pixel_noise: value -0.5 is not allowed; give numbers ≥ 0" in capsys.readouterr().err
+    assert "factors.pixel_noise: value must be non-negative (got -0.5)" in capsys.readouterr().err
 
 
 def test_on_ablation_visibility_the_qp_with_visibility_beats_the_pseudo_inverse_law_and_loses_no_point(tmp_path):

@@ -46,8 +46,11 @@ FACTORS: dict[str, dict[Any, dict[str, dict[str, Any]]]] = {
     "depth": {name: {"depth": {"estimator": name}} for name in ("fixed", "adaptive", "true")},
     "space": {name: {"features": {"space": name}} for name in ("three-point", "three-point-angle", "moment", "pixel")},
 }
-#: factors that take any number ≥ 0: name -> (section, key) of the experiment it sets
-NUMERIC_FACTORS = {"pixel_noise": ("sensing", "pixel_noise_px")}
+#: factors that take numbers: name -> (section, key) of the experiment key they set (and whose check they pass)
+NUMERIC_FACTORS = {"pixel_noise": ("sensing", "pixel_noise_px"), "quantization": ("sensing", "quantization_px"),
+                   "ku_scale": ("calibration", "ku_scale"), "kv_scale": ("calibration", "kv_scale"),
+                   "u0_offset": ("calibration", "u0_offset_px"), "v0_offset": ("calibration", "v0_offset_px"),
+                   "skew": ("calibration", "skew_deg"), "f_scale": ("calibration", "f_scale")}
 
 SCHEMA = {
     "": {"description": (string, ""), "base": (string, REQUIRED)},
@@ -109,8 +112,8 @@ def load_sweep(path: str | Path, count: int | None = None) -> Sweep:
             raise ConfigError(f"{path}: factors.{name} must be a non-empty list of values")
         for value in values:
             if name in NUMERIC_FACTORS:
-                if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
-                    raise ConfigError(f"{path}: factors.{name}: value {value!r} is not allowed; give numbers ≥ 0")
+                section, key = NUMERIC_FACTORS[name]
+                EXPERIMENT_SCHEMA[section][key][0](value, f"{path}: factors.{name}: value")
             elif value not in FACTORS[name]:
                 raise ConfigError(f"{path}: factors.{name}: value {value!r} does not exist; allowed: "
                                   f"{', '.join(map(str, FACTORS[name]))}")
