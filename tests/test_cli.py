@@ -48,7 +48,7 @@ def test_unknown_section_and_bad_value(tmp_path, capsys):
 
 
 def test_missing_experiment_lists_the_available_ones(capsys):
-    _fails_with(capsys, ["run", "paper-sim9"], "unknown experiment 'paper-sim9'; known: panda-qp, panda-qp-joint-limit, panda-qp-lens-limit")
+    _fails_with(capsys, ["run", "paper-sim9"], "unknown experiment 'paper-sim9'; known: panda-camera, panda-occlusion, panda-qp, panda-qp-joint-limit")
     _fails_with(capsys, ["run", "missing/file.toml"], "experiment file missing/file.toml does not exist")
 
 

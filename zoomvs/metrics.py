@@ -43,7 +43,8 @@ def summarize(run: Run) -> dict:
         margin = np.minimum(log.q - robot.q_min, robot.q_max - log.q)  # (k, nq), < 0: outside the limits
         joints = {"min_margin_rad": float(margin.min()), "closest_joint": robot.model.names[int(np.argmin(margin.min(axis=0))) + 1],
                   "steps_outside_limits": int((margin < 0).any(axis=1).sum()),
-                  "max_speed_ratio": float(np.max(np.abs(log.qdot) / robot.v_max))}
+                  "max_speed_ratio": float(np.max(np.abs(log.qdot) / robot.v_max)),
+                  "velocity_tracking_rms": float(np.sqrt(np.mean((log.v - log.qdot) ** 2)))}  # rad/s, all joints
     slack_steps = log.slack > 1e-9
     return {
         "name": sc.name,

@@ -19,7 +19,7 @@ from .files import atomic_write
 from .simulation import Run, RunLog, Scenario
 
 FORMAT = "zoomvs-run-log"
-VERSION = 1
+VERSION = 2  # 2: joint velocities v
 
 
 class RunLogError(ZoomvsError):

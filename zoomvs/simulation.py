@@ -12,6 +12,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import pinocchio as pin
 
 from .camera import ZoomCamera
 from .control import QPError, StepInput
@@ -89,11 +90,12 @@ class RunLog:
     s_tilde: np.ndarray  #: (k, m)
     eps_hat: np.ndarray  #: (k, n)
     eps_true: np.ndarray  #: (k, n)
-    twist: np.ndarray  #: (k, 6) commanded camera twist (v, ω)
+    twist: np.ndarray  #: (k, 6) camera twist (v, ω) over each step: J_cam v̄ for an arm (encoders), else commanded
     delta: np.ndarray  #: (k,) δ in px
     gradient: np.ndarray  #: (k,) ‖Ĵᵀ s̃‖
     q: np.ndarray  #: (k, nq) joint positions (nq = 0 for a free camera)
     qdot: np.ndarray  #: (k, nv) commanded velocities
+    v: np.ndarray  #: (k, nv) mean joint velocities over each step, read from the joint positions (= qdot for a velocity plant)
     slack: np.ndarray  #: (k,) visibility slack σ of the QP (0 for other controllers)
     solve_time: np.ndarray  #: (k,) QP solve time (s)
     active_rows: np.ndarray  #: (k,) active visibility rows
@@ -106,7 +108,7 @@ class RunLog:
         z = np.zeros
         return cls(z(steps), z((steps, 4, 4)), z(steps), z(steps), z((steps, n, 2)), z((steps, m)),
                    z((steps, n)), z((steps, n)), z((steps, 6)), z(steps), z(steps), z((steps, nq)),
-                   z((steps, nv)), z(steps), z(steps), z(steps), z(steps), z(steps), z(steps))
+                   z((steps, nv)), z((steps, nv)), z(steps), z(steps), z(steps), z(steps), z(steps), z(steps))
 
     def trimmed(self, k: int) -> "RunLog":
         return RunLog(**{name: value[:k] for name, value in vars(self).items()})
@@ -216,7 +218,7 @@ def simulate(sc: Scenario, on_step=None) -> Run:
         log.delta[k] = delta if obs.p_true is obs.p else sc.camera.border_distance(obs.p_true)
         if q is not None:
             log.q[k] = q
-        log.qdot[k], log.slack[k], log.solve_time[k] = cmd.qdot, cmd.slack, cmd.solve_time
+        log.qdot[k], log.v[k], log.slack[k], log.solve_time[k] = cmd.qdot, cmd.qdot, cmd.slack, cmd.solve_time
         log.active_rows[k], log.limits_active[k], log.solver_failures[k] = cmd.active_rows, cmd.limits_active, cmd.solver_failures
         log.zoom_limited[k] = cmd.zoom_limited
         if obs.space is not space_in_view:  # other features: the stall test starts afresh
@@ -237,6 +239,9 @@ def simulate(sc: Scenario, on_step=None) -> Run:
         # the lens is driven to the encoder reading f̂ + ḟ dt, which is the true f = (f̂ + ḟ dt) / c_f
         f_next = (obs.f + cmd.f_rate * dt) / f_scale
         plant.step(cmd.qdot, min(max(f_next, f_min), f_max), dt)
+        if q is not None:  # what the arm did (a torque plant lags its command): the depth estimator reads this twist
+            log.v[k] = pin.difference(plant.model, q, plant.q) / dt
+            log.twist[k] = inp.J_cam @ log.v[k]
     wall = time.perf_counter() - start
     last = k if outcome in ("behind-camera", "solver-failure") else k + 1
     log = log.trimmed(last)
