@@ -63,6 +63,7 @@ def summarize(run: Run) -> dict:
         "steady": dict(zip(("translation_mm", "rotation_rad"), np.multiply(
             steady_error(log, sc.X_goal, sc.tolerances.steady_window, sc.dt), (1e3, 1.0)).tolist())),
         "steady_window_s": sc.tolerances.steady_window,
+        "events": list(run.events),
         "at_report_time": _pose_figures(run, k_report) if k_report <= k_last else None,
         "report_time_s": sc.report_time,
         "min_delta_px": float(log.delta.min()),

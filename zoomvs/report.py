@@ -218,6 +218,8 @@ def summary_lines(summary: dict[str, Any], paper: dict[str, Any] | None) -> list
         f"steps / time    {summary['steps']} steps, {summary['time_s']:.2f} s simulated, {summary['wall_time_s']:.3f} s wall",
         f"final error     |x| {fin['err_x_mm']:.4g} mm  |y| {fin['err_y_mm']:.4g} mm  |z| {fin['err_z_mm']:.4g} mm  "
         f"yaw {fin['yaw_rad']:.3g} rad  tilt {fin['tilt_rad']:.3g} rad",
+        f"steady state    RMS over the last {summary['steady_window_s']:g} s: translation (largest axis) "
+        f"{summary['steady']['translation_mm']:.4g} mm, rotation {summary['steady']['rotation_rad']:.3g} rad",
         f"final zoom      f = {fin['f_mm']:.2f} mm",
         f"visibility      min δ = {summary['min_delta_px']:.1f} px; points outside the image for {summary['time_outside_image_s']:.2f} s "
         f"({summary['points_outside_at_start']} outside at the start); δ < δ_min for {_fmt(summary['time_outside_margin_s'])} s",
@@ -226,7 +228,11 @@ def summary_lines(summary: dict[str, Any], paper: dict[str, Any] | None) -> list
     if summary["joints"] is not None:
         j = summary["joints"]
         lines.append(f"joint limits    smallest margin {j['min_margin_rad']:.4g} rad ({j['closest_joint']}); "
-                     f"{j['steps_outside_limits']} steps outside the limits; peak |q̇|/q̇_max = {j['max_speed_ratio']:.2f}")
+                     f"{j['steps_outside_limits']} steps outside the limits; peak |q̇|/q̇_max = {j['max_speed_ratio']:.2f}; "
+                     f"velocity tracking RMS {j['velocity_tracking_rms']:.3g} rad/s")
+    if len(summary["events"]) > 1:  # the view changed: points left the image (and references were replaced)
+        shown = summary["events"][:6]
+        lines.append("in view         " + "; ".join(shown) + (f"; … ({len(summary['events'])} changes)" if len(summary["events"]) > 6 else ""))
     if summary["controller"] == "qp":
         lines.append(f"QP              slack used for {summary['slack_time_s']:.2f} s (max σ = {summary['slack_max']:.3g}); "
                      f"{summary['solver_failures']} solver failures; solve time median {summary['qp_solve_time_median_us']:.0f} µs")
