@@ -103,12 +103,12 @@ class LiveView:
             self.links = links
             for command in scene_commands(first):
                 self.vis.window.send(_Lowered(command))
-        except BaseException:
+            self.start = time.perf_counter()
+            print(f"meshcat live view: {self.server.web_url} (served on 127.0.0.1 until the command ends)", flush=True)
+            return self
+        except BaseException:  # SIGTERM (SystemExit) may come as soon as the address is out: __exit__ will not run
             self.server.close()
             raise
-        print(f"meshcat live view: {self.server.web_url} (served on 127.0.0.1 until the command ends)", flush=True)
-        self.start = time.perf_counter()
-        return self
 
     def on_step(self, k: int, plant, p: np.ndarray) -> None:
         """Draw every ``every``-th step and sleep to keep the pace."""
