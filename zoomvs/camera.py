@@ -40,7 +40,9 @@ class ZoomCamera:
         lo, hi = self.f_range
         if not 0 < lo < hi:
             raise ConfigError(f"camera: the lens range f_range must satisfy 0 < min < max (got {self.f_range})")
-        object.__setattr__(self, "_size", np.array((self.width, self.height), dtype=float))
+        object.__setattr__(self, "_tan_theta", float(np.tan(self.theta)))
+        object.__setattr__(self, "_sin_theta", float(np.sin(self.theta)))
+        object.__setattr__(self, "_last_K", (None, None))  # (f, K(f)) of the last call
 
     def check_focal_length(self, f: float, what: str = "f") -> float:
         """Return ``f`` if it lies in the lens range, else raise :class:`ConfigError`."""
@@ -50,12 +52,16 @@ class ZoomCamera:
         return f
 
     def intrinsics(self, f: float) -> np.ndarray:
-        """K(f), 3×3 upper triangular."""
-        return np.array([
-            [f * self.ku, -f * self.ku / np.tan(self.theta), self.u0],
-            [0.0, f * self.kv / np.sin(self.theta), self.v0],
-            [0.0, 0.0, 1.0],
-        ])
+        """K(f), 3×3 upper triangular, read-only: the same array is returned while f does not change
+        (the zoom holds f most of the time)."""
+        last_f, K = self._last_K
+        if f != last_f:
+            fku = f * self.ku
+            K = np.array(((fku, -fku / self._tan_theta, self.u0), (0.0, f * self.kv / self._sin_theta, self.v0),
+                          (0.0, 0.0, 1.0)))
+            K.flags.writeable = False
+            object.__setattr__(self, "_last_K", (f, K))
+        return K
 
     def intrinsics_rate(self) -> np.ndarray:
         """∂K/∂f (independent of f)."""
@@ -69,11 +75,11 @@ class ZoomCamera:
         """Homogeneous pixel points p = K P_C / Z (n×3), K = K(f) unless given; raises if a point is not
         in front of the camera."""
         Z = points_C[:, 2]
-        if Z.min() <= 1e-9:
+        if min(Z.tolist()) <= 1e-9:
             behind = np.flatnonzero(Z <= 1e-9)
             which = ", ".join(f"{i + 1} (Z = {Z[i]:.3g} m)" for i in behind)
             raise GeometryError(f"point{'s' if len(behind) > 1 else ''} {which} {'are' if len(behind) > 1 else 'is'} behind the camera")
-        return (points_C / Z[:, None]) @ (self.intrinsics(f) if K is None else K).T
+        return (points_C / Z[:, None]).dot((self.intrinsics(f) if K is None else K).T)
 
     def inside(self, p: np.ndarray) -> np.ndarray:
         """Boolean mask of the points with 0 ≤ u ≤ W and 0 ≤ v ≤ H."""
@@ -81,8 +87,8 @@ class ZoomCamera:
 
     def border_distance(self, p: np.ndarray) -> float:
         """δ = min over all points of min(u, v, W − u, H − v) (px); negative when a point is outside."""
-        uv = p[:, :2]
-        return float(min(uv.min(), (self._size - uv).min()))
+        u, v = p[:, 0].tolist(), p[:, 1].tolist()
+        return float(min(min(u), min(v), self.width - max(u), self.height - max(v)))
 
 
 def normalized(p: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

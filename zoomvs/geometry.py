@@ -32,7 +32,7 @@ def integrate_body_twist(X_WC: np.ndarray, twist_C: np.ndarray, dt: float) -> np
 
 def points_in_frame(X_WC: np.ndarray, points_W: np.ndarray) -> np.ndarray:
     """P_C = Rᵀ (P_W − t) for each row of ``points_W`` (n×3)."""
-    return (points_W - X_WC[:3, 3]) @ X_WC[:3, :3]
+    return (points_W - X_WC[:3, 3]).dot(X_WC[:3, :3])
 
 
 def pose_error(X_WC: np.ndarray, X_WCgoal: np.ndarray) -> dict[str, float | np.ndarray]:
