@@ -50,26 +50,34 @@ class Linearization:
 
     s: np.ndarray  #: features (m,)
     ds_dp: np.ndarray  #: D = ∂s/∂p (m, 2n)
-    T: np.ndarray  #: (2n, 3): rows 2i, 2i+1 are K L_t(m_i) at unit inverse depth, [−A | d_i]
-    KL_R: np.ndarray  #: (2n, 3): rows 2i, 2i+1 are K L_R(m_i)
+    J_1: np.ndarray  #: (2n, 6): the pixel Jacobian at unit inverse depths, [T | KL_R]
     d: np.ndarray  #: (2n,) p − c = ∂p/∂ln f
     J_R: np.ndarray  #: rotational part D · KL_R (m, 3)
     s_f: np.ndarray  #: ∂s/∂f = D d / f (m,)
 
+    @property
+    def T(self) -> np.ndarray:
+        """(2n, 3): rows 2i, 2i+1 are K L_t(m_i) at unit inverse depth, [−A | d_i]."""
+        return self.J_1[:, :3]
+
+    @property
+    def KL_R(self) -> np.ndarray:
+        """(2n, 3): rows 2i, 2i+1 are K L_R(m_i)."""
+        return self.J_1[:, 3:]
+
     def pixel_jacobian(self, eps: np.ndarray) -> np.ndarray:
         """Stacked pixel Jacobians J_i = K L(m_i, ε_i) (2n×6): ṗ = J_p v_c (+ zoom)."""
-        J_p = np.empty((len(self.T), 6))
-        J_p[:, :3] = self.T * np.repeat(eps, 2)[:, None]
-        J_p[:, 3:] = self.KL_R
+        J_p = self.J_1.copy()
+        J_p.reshape(len(eps), 2, 6)[:, :, :3] *= eps[:, None, None]
         return J_p
 
     def jacobian(self, eps: np.ndarray) -> np.ndarray:
         """Ĵ(ε) = D J_p(ε) (m×6), twist order (v, ω)."""
-        return self.ds_dp @ self.pixel_jacobian(eps)
+        return self.ds_dp.dot(self.pixel_jacobian(eps))
 
     def regressor(self, v: np.ndarray) -> np.ndarray:
         """W(v) (m×n), column i = D_i K L_t(m_i) v: the translational feature velocity is W(v) ε."""
-        x = self.ds_dp * (self.T @ v)
+        x = self.ds_dp * self.T.dot(v)
         return x[:, 0::2] + x[:, 1::2]
 
 
@@ -79,13 +87,14 @@ def linearize(space: FeatureSpace, p: np.ndarray, K: np.ndarray, f: float) -> Li
     n = len(p)
     A = K[:2, :2]
     d = p[:, :2] - K[:2, 2]
-    T = np.empty((n, 2, 3))
-    T[:, :, :2] = -A
-    T[:, :, 2] = d
     y = d[:, 1] / A[1, 1]
     x = (d[:, 0] - A[0, 1] * y) / A[0, 0]
     xy = x * y
-    L_R = np.array((xy, -1.0 - x * x, y, 1.0 + y * y, -xy, -x)).T.reshape(n, 2, 3)
-    KL_R = (A @ L_R).reshape(2 * n, 3)
-    d = d.ravel()
-    return Linearization(s=s, ds_dp=D, T=T.reshape(2 * n, 3), KL_R=KL_R, d=d, J_R=D @ KL_R, s_f=(D @ d) / f)
+    L_R = np.array((xy, -1.0 - x * x, y, 1.0 + y * y, -xy, -x)).reshape(2, 3 * n)  # rows of L_R(m_i): (u, v), (column, i)
+    J_1 = np.empty((n, 2, 6))
+    J_1[:, :, :2] = -A
+    J_1[:, :, 2] = d
+    J_1[:, :, 3:] = A.dot(L_R).reshape(2, 3, n).transpose(2, 0, 1)  # K L_R(m_i) = A L_R(m_i)
+    J_1 = J_1.reshape(2 * n, 6)
+    d = d.reshape(-1)
+    return Linearization(s=s, ds_dp=D, J_1=J_1, d=d, J_R=D.dot(J_1[:, 3:]), s_f=D.dot(d) / f)

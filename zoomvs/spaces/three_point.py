@@ -41,6 +41,12 @@ def _inverse(Q: np.ndarray) -> np.ndarray:
     return Q_inv
 
 
+def _index(indices: np.ndarray) -> slice | np.ndarray:
+    """A slice for consecutive ascending indices (indexing with it gives a view), else the indices."""
+    start = int(indices[0])
+    return slice(start, start + len(indices)) if np.array_equal(indices, np.arange(start, start + len(indices))) else indices
+
+
 class ThreePointSpace(FeatureSpace):
     """Parameters: ``references`` (three 0-based point indices), ``with_angle``, ``max_condition`` (of
     the normalized reference triangle, see :func:`normalized_condition`), ``angle_weight``."""
@@ -66,14 +72,19 @@ class ThreePointSpace(FeatureSpace):
                 f"reference points {a}, {b}, {c} are collinear or nearly so in the {image} image "
                 f"(condition number {cond:.3g} > {self.max_condition:g}); choose other reference points")
 
-    def _layout(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(reference indices, other indices, C template with the δ_ij entries) for n points."""
+    def _layout(self, n: int) -> tuple:
+        """For n points: (reference index, other index, C₁, R, E). The indices are slices when the points
+        are consecutive (views, not copies). C₁ (n_o×2n) holds the δ_ij entries of C with every column
+        doubled (for u and v); q_jᵀ R adds the reference columns; Q⁻¹[:, :2] E repeats Q⁻¹[:, :2] per point."""
         if self._layout_cache is None or self._layout_cache[0] != n:
             refs = np.array(self.references)
             others = np.setdiff1d(np.arange(n), refs)
-            C = np.zeros((len(others), n))
-            C[np.arange(len(others)), others] = 1.0
-            self._layout_cache = (n, refs, others, C)
+            C1 = np.zeros((len(others), n, 2))
+            C1[np.arange(len(others)), others] = 1.0
+            R = np.zeros((3, n, 2))
+            R[np.arange(3), refs] = 1.0
+            E = np.tile(np.eye(2), n)
+            self._layout_cache = (n, _index(refs), _index(others), C1.reshape(len(others), 2 * n), R.reshape(3, 2 * n), E)
         return self._layout_cache[1:]
 
     def _angle(self, p: np.ndarray) -> tuple[float, float, float]:
@@ -83,26 +94,22 @@ class ThreePointSpace(FeatureSpace):
         return math.atan2(dv, du), du, dv
 
     def features(self, p: np.ndarray) -> np.ndarray:
-        refs, others, _ = self._layout(len(p))
-        q = _inverse(p[refs].T) @ p[others].T  # 3×(n−3)
-        s = q.T.ravel()
+        refs, others = self._layout(len(p))[:2]
+        s = p[others].dot(_inverse(p[refs].T).T).ravel()  # q_k of every other point, stacked
         return np.append(s, self.angle_weight * self._angle(p)[0]) if self.with_angle else s
 
     def sensitivity(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = len(p)
-        refs, others, C = self._layout(n)
-        n_o = len(others)
+        refs, others, C1, R, E = self._layout(n)
+        n_o = len(C1)
         Qinv = _inverse(p[refs].T)
-        q = Qinv @ p[others].T  # 3×(n−3): column k is q of point others[k]
-        # dq_i = Q⁻¹[:, :2] Σ_j C_ij dp_j with C_ij = δ_ij − q_ji (j a reference): D = C ⊗ Q⁻¹[:, :2]
-        C = C.copy()
-        C[:, refs] = -q.T
-        D = np.empty((3 * n_o + self.with_angle, 2 * n))
-        np.multiply(C[:, None, :, None], Qinv[None, :, None, :2], out=D[:3 * n_o].reshape(n_o, 3, n, 2))
+        s = np.empty(3 * n_o + self.with_angle)
+        q = p[others].dot(Qinv.T, out=s[:3 * n_o].reshape(n_o, 3))  # row k: q of point others[k]
+        # dq_k = Q⁻¹[:, :2] Σ_j C_kj dp_j with C_kj = δ_kj − q_jk (j a reference): D = C ⊗ Q⁻¹[:, :2]
+        D = np.empty((len(s), 2 * n))
+        np.multiply((C1 - q.dot(R))[:, None, :], Qinv[:, :2].dot(E), out=D[:3 * n_o].reshape(n_o, 3, 2 * n))
         if not self.with_angle:
-            return q.T.ravel(), D
-        s = np.empty(len(D))
-        s[:-1] = q.T.ravel()
+            return s, D
         theta, du, dv = self._angle(p)
         s[-1] = self.angle_weight * theta
         w = self.angle_weight / (du * du + dv * dv)
