@@ -88,15 +88,20 @@ class AdaptiveDepth(DepthEstimator):
         if obs.regressor is None:
             return self.eps
         W, dt = obs.regressor, obs.dt
-        rhs = self.eps + dt * (W.T @ (self.gamma1 * obs.s_tilde + self.gamma2 * (obs.s_rate - obs.known_rate)))
-        A = W.T @ W
+        r = obs.s_rate - obs.known_rate
+        r *= self.gamma2
+        r += self.gamma1 * obs.s_tilde  # γ1 s̃ + γ2 (ṡ_meas − J_R ω)
+        rhs = W.T.dot(r)
+        rhs *= dt
+        rhs += self.eps
+        A = W.T.dot(W)
         A *= dt * self.gamma2
-        A.flat[::len(A) + 1] += 1.0  # I + dt γ2 W̄ᵀW̄, symmetric positive definite
-        _, eps, info = lapack.dposv(A, rhs)
+        A.reshape(-1)[::len(A) + 1] += 1.0  # I + dt γ2 W̄ᵀW̄, symmetric positive definite
+        _, eps, info = lapack.dposv(A, rhs, overwrite_a=True, overwrite_b=True)
         if info != 0:  # pragma: no cover - I + (PSD) is always SPD
             raise np.linalg.LinAlgError(f"adaptive depth: Cholesky solve failed (info {info})")
         lo, hi = self.eps_bounds
-        self.eps = np.minimum(np.maximum(eps, lo), hi)
+        self.eps = np.minimum(np.maximum(eps, lo, out=eps), hi, out=eps)
         return self.eps
 
 
