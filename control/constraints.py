@@ -5,12 +5,32 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
 from ..errors import ConfigError
 from .base import StepInput
 from .layout import Layout
+
+_SIDE_SIGNS = np.array(((1.0,), (-1.0,)))  #: h = ±(u, v) + const: + on the near sides (u − δ), − on the far ones
+_ROW_SIGNS = -_SIDE_SIGNS[:, :, None]  #: the rows' −ḣ = ∓ṗ, (side, coordinate, x)
+
+
+def _affine_margins(p: np.ndarray, signs: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """signs ⊙ (u, v) + offsets for every point and side, flattened (point, side, coordinate)."""
+    h = p[:, None, :2] * signs
+    h += offsets
+    return h.reshape(-1)
+
+
+@lru_cache(maxsize=8)
+def _rows_template(n: int, nx: int) -> np.ndarray:
+    """(n, 2, 2, nx) zeros with the σ column at −1 (every visibility row is relaxed by σ); read-only."""
+    G = np.zeros((n, 2, 2, nx))
+    G[..., -1] = -1.0
+    G.flags.writeable = False
+    return G
 
 
 @dataclass(frozen=True)
@@ -31,27 +51,23 @@ class VisibilityBarrier:
     def __post_init__(self) -> None:
         if not self.alpha > 0:
             raise ConfigError(f"qp: visibility_alpha must be positive (got {self.alpha})")
+        d = self.delta_min + self.buffer
+        offsets = np.array(((-d, -d), (self.width - d, self.height - d)))
+        object.__setattr__(self, "_offsets", offsets)
+        object.__setattr__(self, "_alpha_signs", self.alpha * _SIDE_SIGNS)
+        object.__setattr__(self, "_alpha_offsets", self.alpha * offsets)
 
     def margins(self, p: np.ndarray) -> np.ndarray:
         """h of every (point, side), ordered (u − δ, v − δ, W − δ − u, H − δ − v) per point (4n,)."""
-        d = self.delta_min + self.buffer
-        uv = p[:, :2]
-        h = np.empty((len(p), 4))
-        h[:, :2] = uv - d
-        h[:, 2:] = (np.array((self.width, self.height)) - d) - uv
-        return h.ravel()
+        return _affine_margins(p, _SIDE_SIGNS, self._offsets)
 
     def rows(self, inp: StepInput, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
         n = len(inp.p)
-        rates = np.empty((n, 2, lay.nx))  # ṗ = (u̇_i, v̇_i) as functions of x
-        rates[:, :, lay.qdot] = (inp.J_p @ inp.J_cam).reshape(n, 2, lay.nv)
-        rates[:, :, lay.zeta] = inp.dp_dlnf.reshape(n, 2)
-        rates[:, :, lay.sigma] = 0.0
-        G = np.empty((n, 4, lay.nx))
-        np.negative(rates, out=G[:, :2])  # u − δ, v − δ:         −ṗ − σ ≤ α h
-        G[:, 2:] = rates  #                   W − δ − u, H − δ − v: +ṗ − σ ≤ α h
-        G[:, :, lay.sigma] = -1.0
-        return G.reshape(4 * n, lay.nx), self.alpha * self.margins(inp.p)
+        G = _rows_template(n, lay.nx).copy()  # (point, near/far side, u/v, x), σ column −1
+        # −ḣ = ∓ṗ with ṗ = (u̇_i, v̇_i) as functions of x: −ṗ on the near sides, +ṗ on the far ones
+        np.multiply(inp.J_p.dot(inp.J_cam).reshape(n, 1, 2, lay.nv), _ROW_SIGNS, out=G[..., lay.qdot])
+        np.multiply(inp.dp_dlnf.reshape(n, 1, 2, 1), _ROW_SIGNS, out=G[..., lay.zeta:lay.zeta + 1])
+        return G.reshape(4 * n, lay.nx), _affine_margins(inp.p, self._alpha_signs, self._alpha_offsets)
 
     def contribute(self, H: np.ndarray, c: np.ndarray, lay: Layout) -> None:
         H[lay.sigma, lay.sigma] += self.penalty_quadratic
@@ -68,11 +84,16 @@ class JointLimits:
     v_max: np.ndarray
     gain: float = 0.5  #: β ∈ (0, 1]: the fraction of the remaining range one step may use
 
-    def bounds(self, q: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        k = self.gain / dt
-        lb = np.maximum(-self.v_max, k * (self.q_min - q))
-        ub = np.minimum(self.v_max, k * (self.q_max - q))
-        return np.minimum(lb, 0.0, out=lb), np.maximum(ub, 0.0, out=ub)  # past a limit: only come back
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_limits", np.array((self.q_min, self.q_max)))
+        object.__setattr__(self, "_floor", np.array((-self.v_max, np.zeros_like(self.v_max))))
+        object.__setattr__(self, "_ceiling", np.array((np.zeros_like(self.v_max), self.v_max)))
+
+    def bounds(self, q: np.ndarray, dt: float) -> np.ndarray:
+        """(lb, ub) as the rows of one 2×nv array."""
+        b = (self.gain / dt) * (self._limits - q)
+        np.maximum(b, self._floor, out=b)  # past a limit: only come back
+        return np.minimum(b, self._ceiling, out=b)
 
 
 @dataclass(frozen=True)

@@ -5,24 +5,25 @@ the visibility slack σ ≥ 0 (px/s). ζ keeps the zoom column on the scale of t
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 
 @dataclass(frozen=True)
 class Layout:
     nv: int
 
-    @property
+    @cached_property
     def qdot(self) -> slice:
         return slice(0, self.nv)
 
-    @property
+    @cached_property
     def zeta(self) -> int:
         return self.nv
 
-    @property
+    @cached_property
     def sigma(self) -> int:
         return self.nv + 1
 
-    @property
+    @cached_property
     def nx(self) -> int:
         return self.nv + 2

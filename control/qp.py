@@ -11,6 +11,7 @@ a problem can be inspected, tested and benchmarked on its own.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -18,6 +19,15 @@ from .base import Command, StepInput
 from .constraints import JointLimits, LensLimits, VisibilityBarrier
 from .layout import Layout
 from .solver import QPProblem, solve
+
+
+@lru_cache(maxsize=8)
+def _box_template(nv: int, slack: bool) -> np.ndarray:
+    """(lb, ub) rows over x = [q̇, ζ, σ] before the step's bounds (ζ's are set every step): q̇ free,
+    0 ≤ σ (σ = 0 without the visibility rows); read-only."""
+    box = np.array(((-np.inf,) * nv + (np.nan, 0.0), (np.inf,) * nv + (np.nan, np.inf if slack else 0.0)))
+    box.flags.writeable = False
+    return box
 
 
 @dataclass
@@ -41,21 +51,17 @@ class QPController:
         c = np.zeros(lay.nx)
         for task in self.tasks:
             task.contribute(H, c, inp, lay)
-        lb, ub = np.empty(lay.nx), np.empty(lay.nx)
+        box = _box_template(lay.nv, self.visibility is not None).copy()  # rows lb, ub
         if self.joint_limits is not None and inp.q is not None:
-            lb[lay.qdot], ub[lay.qdot] = self.joint_limits.bounds(inp.q, inp.dt)
-        else:
-            lb[lay.qdot], ub[lay.qdot] = -np.inf, np.inf
-        lb[lay.zeta], ub[lay.zeta] = self.lens.bounds(inp.f, inp.dt)
-        lb[lay.sigma], ub[lay.sigma] = 0.0, np.inf
+            box[:, lay.qdot] = self.joint_limits.bounds(inp.q, inp.dt)
+        box[:, lay.zeta] = self.lens.bounds(inp.f, inp.dt)
         if self.visibility is not None:
             G, h = self.visibility.rows(inp, lay)
             self.visibility.contribute(H, c, lay)
         else:
             G = h = None
-            ub[lay.sigma] = 0.0
             H[lay.sigma, lay.sigma] += 1.0
-        return QPProblem(H, c, G, h, lb, ub)
+        return QPProblem(H, c, G, h, box[0], box[1])
 
     def command(self, inp: StepInput) -> Command:
         problem = self.build(inp)
@@ -63,10 +69,11 @@ class QPController:
         lay = self._layout
         active_rows = 0
         if problem.G is not None:
-            active_rows = int(np.count_nonzero(problem.G @ x - problem.h > -1e-7 * (1.0 + np.abs(problem.h))))
-        at_bound = (np.abs(x - problem.lb) <= 1e-9 * (1.0 + np.abs(problem.lb))) | \
-                   (np.abs(x - problem.ub) <= 1e-9 * (1.0 + np.abs(problem.ub)))
-        joints_at_bound = int(np.count_nonzero(at_bound[lay.qdot])) if self.joint_limits is not None else 0
-        return Command(qdot=x[lay.qdot].copy(), f_rate=float(x[lay.zeta]) * inp.f, slack=float(x[lay.sigma]),
+            active_rows = int(np.count_nonzero(problem.h - problem.G.dot(x) < 1e-7 * (1.0 + np.abs(problem.h))))
+        xs = x.tolist()
+        at_bound = [abs(xi - lo) <= 1e-9 * (1.0 + abs(lo)) or abs(xi - hi) <= 1e-9 * (1.0 + abs(hi))
+                    for xi, lo, hi in zip(xs, problem.lb.tolist(), problem.ub.tolist())]
+        joints_at_bound = sum(at_bound[lay.qdot]) if self.joint_limits is not None else 0
+        return Command(qdot=x[lay.qdot].copy(), f_rate=xs[lay.zeta] * inp.f, slack=xs[lay.sigma],
                        solve_time=elapsed, active_rows=active_rows, limits_active=joints_at_bound,
-                       zoom_limited=bool(at_bound[lay.zeta]), solver_failures=failures, solver=solver)
+                       zoom_limited=at_bound[lay.zeta], solver_failures=failures, solver=solver)

@@ -7,8 +7,8 @@ next solver of the list; if none answers, :class:`QPError` carries every solver'
 
 from __future__ import annotations
 
+import operator
 import time
-from dataclasses import dataclass
 
 import numpy as np
 import qpsolvers
@@ -24,20 +24,21 @@ class QPError(ZoomvsError):
     """No solver returned a point that satisfies the constraints."""
 
 
-@dataclass(slots=True)
-class QPProblem:
-    P: np.ndarray
-    q: np.ndarray
-    G: np.ndarray | None
-    h: np.ndarray | None
-    lb: np.ndarray
-    ub: np.ndarray
+class QPProblem(qpsolvers.Problem):
+    """A qpsolvers problem without equality rows, handed to the solvers as it is: its arrays are built
+    as qpsolvers expects them (matrices 2-D, vectors flat, float64), so qpsolvers' shape checks are not
+    repeated every control step."""
+
+    def __init__(self, P: np.ndarray, q: np.ndarray, G: np.ndarray | None, h: np.ndarray | None,
+                 lb: np.ndarray, ub: np.ndarray) -> None:
+        self.P, self.q, self.G, self.h, self.A, self.b, self.lb, self.ub = P, q, G, h, None, None, lb, ub
 
     def violation(self, x: np.ndarray) -> float:
         """Largest violation of G x ≤ h and lb ≤ x ≤ ub, in the rows' own units (0 if none)."""
-        worst = max(0.0, (self.lb - x).max(), (x - self.ub).max())
+        xs = x.tolist()
+        worst = max(0.0, max(map(operator.sub, self.lb.tolist(), xs)), max(map(operator.sub, xs, self.ub.tolist())))
         if self.G is not None:
-            worst = max(worst, (self.G @ x - self.h).max())
+            worst = max(worst, (self.G.dot(x) - self.h).max())
         return float(worst)
 
 
@@ -53,11 +54,10 @@ def check_solvers(names: tuple[str, ...], where: str) -> tuple[str, ...]:
 def solve(problem: QPProblem, solvers: tuple[str, ...], tolerance: float = 1e-7) -> tuple[np.ndarray, str, int, float]:
     """(x, solver used, number of solvers that failed first, solve time in s)."""
     statuses = []
-    qp = qpsolvers.Problem(problem.P, problem.q, problem.G, problem.h, lb=problem.lb, ub=problem.ub)
     for failures, name in enumerate(solvers):
         start = time.perf_counter()
         try:
-            solution = qpsolvers.solve_problem(qp, solver=name, **SOLVER_OPTIONS.get(name, {}))
+            solution = qpsolvers.solve_problem(problem, solver=name, **SOLVER_OPTIONS.get(name, {}))
         except Exception as exc:  # a backend may raise on a numerically hard instance
             statuses.append(f"{name}: {type(exc).__name__}: {exc}")
             continue

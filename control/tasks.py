@@ -4,6 +4,7 @@ the manner of pink's tasks); weights are relative."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import lapack
@@ -11,6 +12,8 @@ from scipy.linalg import lapack
 from ..errors import ConfigError
 from .base import StepInput
 from .layout import Layout
+
+_SINGULARITY_DAMPING = 1e-9 * np.eye(6)  #: added to J_cam J_camᵀ (6×6)
 
 
 @dataclass(frozen=True)
@@ -25,15 +28,16 @@ class FeatureTask:
             raise ConfigError(f"qp: gain must be positive (got {self.gain})")
 
     def contribute(self, H: np.ndarray, c: np.ndarray, inp: StepInput, lay: Layout) -> None:
-        A = np.empty((len(inp.s_tilde), lay.nv + 1))
-        A[:, :lay.nv] = inp.J_s @ inp.J_cam
-        A[:, lay.nv] = inp.f * inp.s_f
-        AtA, Atb = A.T @ A, A.T @ inp.s_tilde  # b = −λ s̃
+        nz = lay.nv + 1
+        At = np.empty((nz + 1, len(inp.s_tilde)))  # rows: A = [Ĵ J_cam | f s_f] transposed, then λ s̃
+        inp.J_cam.T.dot(inp.J_s.T, out=At[:lay.nv])
+        np.multiply(inp.s_f, inp.f, out=At[lay.nv])
+        np.multiply(inp.s_tilde, self.gain, out=At[nz])
+        M = At[:nz].dot(At.T)  # [AᵀA | Aᵀλs̃], b = −λ s̃
         if self.weight != 1.0:
-            AtA *= self.weight
-            Atb *= self.weight
-        H[:lay.nv + 1, :lay.nv + 1] += AtA
-        c[:lay.nv + 1] += self.gain * Atb
+            M *= self.weight
+        H[:nz, :nz] += M[:, :nz]
+        c[:nz] += M[:, nz]
 
 
 @dataclass(frozen=True)
@@ -67,14 +71,20 @@ class DampingTask:
     mu_null: float = 1e-2
 
     def contribute(self, H: np.ndarray, c: np.ndarray, inp: StepInput, lay: Layout) -> None:
-        diagonal = H.reshape(-1)[::lay.nx + 1]  # a view on H's diagonal
-        diagonal[:lay.nv] += self.mu
-        diagonal[lay.zeta] += self.mu_zoom
         J = inp.J_cam
-        if self.mu_null > 0 and lay.nv > J.shape[0]:
-            diagonal[:lay.nv] += self.mu_null
+        null = self.mu_null > 0 and lay.nv > J.shape[0]
+        H += _diagonal(lay.nv, (self.mu + self.mu_null) if null else self.mu, self.mu_zoom)
+        if null:
             # μ_N N = μ_N (I − Jᵀ (J Jᵀ)⁻¹ J); a tiny damping keeps the solve defined at singularities
-            JJt = J @ J.T
-            JJt.reshape(-1)[::len(JJt) + 1] += 1e-9
-            _, JJ_inv_J, _ = lapack.dposv(JJt, J)
-            H[lay.qdot, lay.qdot] -= self.mu_null * (J.T @ JJ_inv_J)
+            JJt = J.dot(J.T)
+            JJt += _SINGULARITY_DAMPING
+            JJ_inv_J = lapack.dposv(JJt, J, overwrite_a=True)[1]
+            H[lay.qdot, lay.qdot] -= (self.mu_null * J.T).dot(JJ_inv_J)
+
+
+@lru_cache(maxsize=16)
+def _diagonal(nv: int, mu: float, mu_zoom: float) -> np.ndarray:
+    """diag(μ 1_nv, μ_f, 0) over x = [q̇, ζ, σ], built once per size and weights; read-only."""
+    D = np.diag(np.r_[np.full(nv, mu), mu_zoom, 0.0])
+    D.flags.writeable = False
+    return D
