@@ -10,6 +10,9 @@ from zoomvs.config import available_experiments, load_experiment
 from conftest import run_experiment
 
 ARM_EXPERIMENTS = [n for n in available_experiments() if load_experiment(n).robot is not None]
+#: the exact-sensing QP experiments (the noisy ones and the occlusion case have tests of their own)
+QP_EXPERIMENTS = [n for n in ARM_EXPERIMENTS if (sc := load_experiment(n).scenario).controller.name == "qp"
+                  and not sc.sensing.noisy]
 
 
 def test_there_are_panda_and_ur5_experiments():
@@ -17,7 +20,7 @@ def test_there_are_panda_and_ur5_experiments():
             "panda-qp-null-drift", "ur5-qp", "ur5-qp-outside", "ur5-qp-joint-limit"} <= set(ARM_EXPERIMENTS)
 
 
-@pytest.mark.parametrize("name", ARM_EXPERIMENTS)
+@pytest.mark.parametrize("name", QP_EXPERIMENTS)
 def test_qp_converges_keeps_the_margin_and_the_joint_limits(name):
     run, summary = run_experiment(name)
     assert run.scenario.controller.name == "qp"
