@@ -42,7 +42,7 @@ class ZoomCamera:
             raise ConfigError(f"camera: the lens range f_range must satisfy 0 < min < max (got {self.f_range})")
         object.__setattr__(self, "_tan_theta", float(np.tan(self.theta)))
         object.__setattr__(self, "_sin_theta", float(np.sin(self.theta)))
-        object.__setattr__(self, "_last_K", (None, None))  # (f, K(f)) of the last call
+        object.__setattr__(self, "_K", {})  # K(f) by f, for the few focal lengths in use at a time
 
     def check_focal_length(self, f: float, what: str = "f") -> float:
         """Return ``f`` if it lies in the lens range, else raise :class:`ConfigError`."""
@@ -52,15 +52,17 @@ class ZoomCamera:
         return f
 
     def intrinsics(self, f: float) -> np.ndarray:
-        """K(f), 3×3 upper triangular, read-only: the same array is returned while f does not change
-        (the zoom holds f most of the time)."""
-        last_f, K = self._last_K
-        if f != last_f:
+        """K(f), 3×3 upper triangular, read-only: one array per focal length is kept (the zoom holds f
+        most of the time, and the desired image has its own f)."""
+        K = self._K.get(f)
+        if K is None:
             fku = f * self.ku
             K = np.array(((fku, -fku / self._tan_theta, self.u0), (0.0, f * self.kv / self._sin_theta, self.v0),
                           (0.0, 0.0, 1.0)))
             K.flags.writeable = False
-            object.__setattr__(self, "_last_K", (f, K))
+            if len(self._K) >= 16:
+                self._K.clear()
+            self._K[f] = K
         return K
 
     def intrinsics_rate(self) -> np.ndarray:
