@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -81,20 +82,47 @@ class Linearization:
         return x[:, 0::2] + x[:, 1::2]
 
 
+def _rotation_rows() -> np.ndarray:
+    """M (6×9) with L_R(m) = [[xy, −1 − x², y], [1 + y², −xy, −x]] = M (g ⊗ g), g = (1, x, y), rows ordered
+    (u, v) × (ω_x, ω_y, ω_z). Every entry combines at most two products with coefficients ±1, so the matrix
+    product rounds exactly as the elementwise formulas do."""
+    M = np.zeros((2, 3, 3, 3))
+    one, x, y = range(3)
+    M[0, 0, x, y] = M[0, 2, one, y] = M[1, 0, one, one] = M[1, 0, y, y] = 1.0
+    M[0, 1, one, one] = M[0, 1, x, x] = M[1, 1, x, y] = M[1, 2, one, x] = -1.0
+    return M.reshape(6, 9)
+
+
+_ROTATION_ROWS = _rotation_rows()
+
+
+@lru_cache(maxsize=8)
+def _unit_rows(a00: float, a01: float, a11: float, u0: float, v0: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """For A = [[a00, a01], [0, a11]] and c = (u0, v0): [T | KL_R] (n, 2, 6) with only T's constant −A set,
+    and c; read-only (they change only with f)."""
+    rows = np.zeros((n, 2, 6))
+    rows[:, 0, :2] = -a00, -a01
+    rows[:, 1, 1] = -a11
+    center = np.array((u0, v0))
+    rows.flags.writeable = center.flags.writeable = False
+    return rows, center
+
+
 def linearize(space: FeatureSpace, p: np.ndarray, K: np.ndarray, f: float) -> Linearization:
     """Evaluate s and its model at pixel points p seen with intrinsics K = K(f) (zoom encoder)."""
     s, D = space.sensitivity(p)
     n = len(p)
-    A = K[:2, :2]
-    d = p[:, :2] - K[:2, 2]
-    y = d[:, 1] / A[1, 1]
-    x = (d[:, 0] - A[0, 1] * y) / A[0, 0]
-    xy = x * y
-    L_R = np.array((xy, -1.0 - x * x, y, 1.0 + y * y, -xy, -x)).reshape(2, 3 * n)  # rows of L_R(m_i): (u, v), (column, i)
-    J_1 = np.empty((n, 2, 6))
-    J_1[:, :, :2] = -A
-    J_1[:, :, 2] = d
-    J_1[:, :, 3:] = A.dot(L_R).reshape(2, 3, n).transpose(2, 0, 1)  # K L_R(m_i) = A L_R(m_i)
+    (a00, a01, u0), (_, a11, v0) = K[:2].tolist()
+    rows, center = _unit_rows(a00, a01, a11, u0, v0, n)
+    J_1 = rows.copy()
+    d = np.subtract(p[:, :2], center, out=J_1[:, :, 2])
+    g = np.empty((3, n))  # (1, x_i, y_i) with m_i = A⁻¹ d_i
+    g[0] = 1.0
+    y = np.divide(d[:, 1], a11, out=g[2])
+    np.subtract(d[:, 0], a01 * y, out=g[1])
+    g[1] /= a00
+    L_R = _ROTATION_ROWS.dot((g[:, None, :] * g[None, :, :]).reshape(9, n)).reshape(2, 3 * n)  # (u, v), (ω, i)
+    J_1[:, :, 3:] = K[:2, :2].dot(L_R).reshape(2, 3, n).transpose(2, 0, 1)  # K L_R(m_i) = A L_R(m_i)
     J_1 = J_1.reshape(2 * n, 6)
-    d = d.reshape(-1)
+    d = J_1[:, 2]
     return Linearization(s=s, ds_dp=D, J_1=J_1, d=d, J_R=D.dot(J_1[:, 3:]), s_f=D.dot(d) / f)

@@ -11,6 +11,8 @@ with its diagonal halved, dq_i = −X q_i + T⁻¹ dp_i.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from ..errors import GeometryError
@@ -53,13 +55,21 @@ class MomentSpace(FeatureSpace):
     def sensitivity(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = len(p)
         _, T_inv = reversed_cholesky(p.T @ p / n)
-        q = p @ T_inv.T  # n×3
+        q = p.dot(T_inv.T)  # n×3
         t = T_inv[:, :2]  # t_c = T⁻¹ e_c, c ∈ {u, v}
-        # direction dp_j = e_c: Y = (t_c q_jᵀ + q_j t_cᵀ) / n, stored (j, c, a, b)
-        Y = t.T[None, :, :, None] * q[:, None, None, :]
-        X = (Y + Y.transpose(0, 1, 3, 2)) * (_UPPER_HALF_DIAG / n)
-        # dq_i[a] = −Σ_b X[a, b] q_i[b] + δ_ij t_c[a], for a ∈ {u, v}; computed as (j, c, a, i)
-        D = -(X[:, :, :2, :].reshape(4 * n, 3) @ q.T).reshape(n, 2, 2, n)
+        # direction dp_j = e_c: Y = (t_c q_jᵀ + q_j t_cᵀ) / n; −X for the rows a ∈ {u, v} only, stored (j, c, a, b)
+        neg_X = t[:2].T[None, :, :, None] * q[:, None, None, :] + q[:, None, :2, None] * t.T[None, :, None, :]
+        neg_X *= _neg_upper_half_diag(n)
+        # dq_i[a] = −Σ_b X[a, b] q_i[b] + δ_ij t_c[a]; computed as (j, c, a, i)
+        D = neg_X.reshape(4 * n, 3).dot(q.T).reshape(n, 2, 2, n)
         diagonal = np.arange(n)
         D[diagonal, :, :, diagonal] += t[:2].T
         return q[:, :2].ravel(), D.transpose(3, 2, 0, 1).reshape(2 * n, 2 * n)
+
+
+@lru_cache(maxsize=8)
+def _neg_upper_half_diag(n: int) -> np.ndarray:
+    """−(upper triangle of Y with its diagonal halved) / n as a factor on Y's rows u, v (2×3); read-only."""
+    factor = -_UPPER_HALF_DIAG[:2] / n
+    factor.flags.writeable = False
+    return factor

@@ -89,22 +89,29 @@ class ThreePointSpace(FeatureSpace):
 
     def _angle(self, p: np.ndarray) -> tuple[float, float, float]:
         """(θ12, Δu, Δv) of the segment p_r1 → p_r2."""
-        du = float(p[self.references[1], 0] - p[self.references[0], 0])
-        dv = float(p[self.references[1], 1] - p[self.references[0], 1])
+        (u1, v1, _), (u2, v2, _) = p[self.references[0]].tolist(), p[self.references[1]].tolist()
+        du, dv = u2 - u1, v2 - v1
         return math.atan2(dv, du), du, dv
 
+    def _coordinates(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple]:
+        """(s with its angle entry still to fill, Q⁻¹, the q_k of the other points as rows of s, layout)."""
+        layout = self._layout(len(p))
+        refs, others, C1 = layout[:3]
+        Qinv = _inverse(p[refs].T)
+        s = np.empty(3 * len(C1) + self.with_angle)
+        q = p[others].dot(Qinv.T, out=s[:3 * len(C1)].reshape(len(C1), 3))  # row k: q of point others[k]
+        return s, Qinv, q, layout
+
     def features(self, p: np.ndarray) -> np.ndarray:
-        refs, others = self._layout(len(p))[:2]
-        s = p[others].dot(_inverse(p[refs].T).T).ravel()  # q_k of every other point, stacked
-        return np.append(s, self.angle_weight * self._angle(p)[0]) if self.with_angle else s
+        s = self._coordinates(p)[0]
+        if self.with_angle:
+            s[-1] = self.angle_weight * self._angle(p)[0]
+        return s
 
     def sensitivity(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = len(p)
-        refs, others, C1, R, E = self._layout(n)
+        s, Qinv, q, (_, _, C1, R, E) = self._coordinates(p)
         n_o = len(C1)
-        Qinv = _inverse(p[refs].T)
-        s = np.empty(3 * n_o + self.with_angle)
-        q = p[others].dot(Qinv.T, out=s[:3 * n_o].reshape(n_o, 3))  # row k: q of point others[k]
         # dq_k = Q⁻¹[:, :2] Σ_j C_kj dp_j with C_kj = δ_kj − q_jk (j a reference): D = C ⊗ Q⁻¹[:, :2]
         D = np.empty((len(s), 2 * n))
         np.multiply((C1 - q.dot(R))[:, None, :], Qinv[:, :2].dot(E), out=D[:3 * n_o].reshape(n_o, 3, 2 * n))
