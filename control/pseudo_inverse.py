@@ -39,5 +39,5 @@ class PseudoInverseController:
     def command(self, inp: StepInput) -> Command:
         f_next = self.zoom.next_focal_length(inp.f, inp.delta, inp.dt, self.f_range)
         f_rate = (f_next - inp.f) / inp.dt
-        qdot = -least_squares(inp.J_s @ inp.J_cam, self.gain * inp.s_tilde + inp.s_f * f_rate)
+        qdot = -least_squares(inp.J_s.dot(inp.J_cam), self.gain * inp.s_tilde + inp.s_f * f_rate)
         return Command(qdot, f_rate)

@@ -54,7 +54,7 @@ class QPController:
         box = _box_template(lay.nv, self.visibility is not None).copy()  # rows lb, ub
         if self.joint_limits is not None and inp.q is not None:
             box[:, lay.qdot] = self.joint_limits.bounds(inp.q, inp.dt)
-        box[:, lay.zeta] = self.lens.bounds(inp.f, inp.dt)
+        box[0, lay.zeta], box[1, lay.zeta] = self.lens.bounds(inp.f, inp.dt)
         if self.visibility is not None:
             G, h = self.visibility.rows(inp, lay)
             self.visibility.contribute(H, c, lay)
