@@ -24,6 +24,7 @@ from collections.abc import Callable
 import numpy as np
 import pinocchio as pin
 
+from .arm import ArmPlant
 from .robot import Robot
 
 
@@ -72,7 +73,7 @@ class ZoomMotor:
         return self.f
 
 
-class TorqueArmPlant:
+class TorqueArmPlant(ArmPlant):
     """The arm driven by joint torques (module docstring), with the interface of
     :class:`~zoomvs.arm.ArmPlant`; ``v`` is the actual joint velocity and ``tau`` the last applied torque.
 
@@ -97,20 +98,8 @@ class TorqueArmPlant:
         self.set_state(q, zoom.f)
 
     @property
-    def nv(self) -> int:
-        return self.model.nv
-
-    @property
     def f(self) -> float:
         return self.zoom.f
-
-    def _update(self) -> None:
-        pin.computeJointJacobians(self.model, self.data, self.q)  # also runs forward kinematics
-        self.X_WC = pin.updateFramePlacement(self.model, self.data, self.robot.camera_frame).homogeneous
-
-    def camera_jacobian(self) -> np.ndarray:
-        """J_cam (6×nv) at the current q, in the camera frame."""
-        return pin.getFrameJacobian(self.model, self.data, self.robot.camera_frame, pin.LOCAL)
 
     def set_state(self, q: np.ndarray, f: float, v: np.ndarray | None = None) -> None:
         """Place the arm at (q, v) (v = 0 if not given) with the lens at rest at f."""
