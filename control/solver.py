@@ -38,7 +38,7 @@ class QPProblem(qpsolvers.Problem):
         xs = x.tolist()
         worst = max(0.0, max(map(operator.sub, self.lb.tolist(), xs)), max(map(operator.sub, xs, self.ub.tolist())))
         if self.G is not None:
-            worst = max(worst, (self.G.dot(x) - self.h).max())
+            worst = max(worst, max(map(operator.sub, self.G.dot(x).tolist(), self.h.tolist())))
         return float(worst)
 
 
