@@ -23,7 +23,7 @@ def _inputs(name="panda-qp-margin", count=1, seed=0, spread=0.15, f_range=(0.012
     for i in range(count):
         q = np.clip(q0 + (rng.uniform(-spread, spread, len(q0)) if i else 0.0), robot.q_min, robot.q_max)
         plant = ArmPlant(robot, q, rng.uniform(*f_range) if i else sc.f_start)
-        obs = observe(sc, plant)
+        obs = observe(sc, plant, s_star)
         inputs.append(step_input(sc, plant, obs, sc.space.error(obs.lin.s, s_star), eps))
     return sc.controller, inputs
 

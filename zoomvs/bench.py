@@ -47,7 +47,7 @@ def time_control_step(experiment: str, steps: int = 5000) -> tuple[dict[str, np.
         t0 = clock()
         plant.set_state(log.q[k] if arm else log.X_WC[k], float(log.f[k]))
         t1 = clock()
-        obs = observe(sc, plant)
+        obs = observe(sc, plant, s_star)
         s_tilde = space.error(obs.lin.s, s_star)
         t2 = clock()
         depth_obs = DepthObservation(s_tilde, obs.eps_true) if prev is None else DepthObservation(

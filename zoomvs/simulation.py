@@ -148,14 +148,13 @@ class Observation:
     points: np.ndarray | None = None  #: indices of the points in view (None: all); p and lin are theirs
 
 
-def observe(sc: Scenario, plant) -> Observation:
-    """The exact observation (no sensing effects) at the plant's camera pose and focal length; raises
-    GeometryError if a point is behind the camera."""
+def observe(sc: Scenario, plant, s_star: np.ndarray) -> Observation:
+    """The exact observation (no sensing effects) at the plant's camera pose and focal length, with the
+    desired features s*; raises GeometryError if a point is behind the camera."""
     P_C = points_in_frame(plant.X_WC, sc.points_W)
     K = sc.camera.intrinsics(plant.f)
     p = sc.camera.project(P_C, plant.f, K)
-    return Observation(P_C, p, linearize(sc.space, p, K, plant.f), 1.0 / P_C[:, 2], p, plant.f, sc.space,
-                       sc.space.features(sc.desired_image()))
+    return Observation(P_C, p, linearize(sc.space, p, K, plant.f), 1.0 / P_C[:, 2], p, plant.f, sc.space, s_star)
 
 
 def step_input(sc: Scenario, plant, obs: Observation, s_tilde: np.ndarray, eps_hat: np.ndarray) -> StepInput:
