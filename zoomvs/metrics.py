@@ -8,6 +8,11 @@ from .geometry import pose_error
 from .simulation import Run, steady_error
 
 
+#: rad (or m): a joint this far past a limit is outside it; a QP that stops a joint on its bound leaves
+#: round-off of about 1e-17 there
+JOINT_LIMIT_TOLERANCE = 1e-9
+
+
 def _pose_figures(run: Run, k: int) -> dict[str, float]:
     e = pose_error(run.log.X_WC[k], run.scenario.X_goal)
     x, y, z = np.abs(e["translation"]) * 1e3
@@ -42,7 +47,7 @@ def summarize(run: Run) -> dict:
     if robot is not None:
         margin = np.minimum(log.q - robot.q_min, robot.q_max - log.q)  # (k, nq), < 0: outside the limits
         joints = {"min_margin_rad": float(margin.min()), "closest_joint": robot.model.names[int(np.argmin(margin.min(axis=0))) + 1],
-                  "steps_outside_limits": int((margin < 0).any(axis=1).sum()),
+                  "steps_outside_limits": int((margin < -JOINT_LIMIT_TOLERANCE).any(axis=1).sum()),
                   "max_speed_ratio": float(np.max(np.abs(log.qdot) / robot.v_max)),
                   "velocity_tracking_rms": float(np.sqrt(np.mean((log.v - log.qdot) ** 2)))}  # rad/s, all joints
     slack_steps = log.slack > 1e-9
