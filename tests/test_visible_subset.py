@@ -39,6 +39,6 @@ def test_a_reference_point_leaving_the_image_does_not_stop_the_servo():
     lost = [e for e in run.events if "points 1, 2, 3, 4, 6," in e]
     assert lost and "references 5" not in lost[0]  # point 5 left: another triple took over
     assert run.events[-1].endswith("all points in view; references 5, 2, 3")
-    outside = (run.log.p[..., 0] < 0) | (run.log.p[..., 0] > 512) | (run.log.p[..., 1] < 0) | (run.log.p[..., 1] > 512)
+    outside = ~run.scenario.camera.inside(run.log.p)
     assert outside[:, 4].sum() * run.scenario.dt > 2.0 and not outside[:, [0, 1, 2, 3, 5, 6, 7, 8, 9, 10, 11]].any()
     assert np.isnan(run.log.s_tilde[outside[:, 4]]).any(axis=1).all()  # fewer features while point 5 is out

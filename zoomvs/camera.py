@@ -84,8 +84,9 @@ class ZoomCamera:
         return (points_C / Z[:, None]).dot((self.intrinsics(f) if K is None else K).T)
 
     def inside(self, p: np.ndarray) -> np.ndarray:
-        """Boolean mask of the points with 0 ≤ u ≤ W and 0 ≤ v ≤ H."""
-        return (p[:, 0] >= 0) & (p[:, 0] <= self.width) & (p[:, 1] >= 0) & (p[:, 1] <= self.height)
+        """Boolean mask of the points with 0 ≤ u ≤ W and 0 ≤ v ≤ H (p: (..., 2) or (..., 3) pixels)."""
+        u, v = p[..., 0], p[..., 1]
+        return (u >= 0) & (u <= self.width) & (v >= 0) & (v <= self.height)
 
     def border_distance(self, p: np.ndarray) -> float:
         """δ = min over all points of min(u, v, W − u, H − v) (px); negative when a point is outside."""

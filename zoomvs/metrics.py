@@ -38,7 +38,7 @@ def summarize(run: Run) -> dict:
     k_last = len(log.t) - 1
     cam = sc.camera
     p = log.p
-    outside = (p[..., 0] < 0) | (p[..., 0] > cam.width) | (p[..., 1] < 0) | (p[..., 1] > cam.height)
+    outside = ~cam.inside(p)
     delta_min = getattr(sc.zoom, "delta_min", None)
     k_report = int(round(sc.report_time / sc.dt))
     depth_err = np.abs(1.0 / log.eps_hat[-1] - 1.0 / log.eps_true[-1]) * 1e3

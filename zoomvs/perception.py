@@ -29,13 +29,38 @@ from .spaces.subset import restrict
 
 
 @dataclass(slots=True)
+class Observation:
+    """What the camera sees at one step, and its linearization."""
+
+    P_C: np.ndarray  #: points in the camera frame (n×3)
+    p: np.ndarray  #: measured pixels p̃ (n×3): what the controller sees
+    lin: object  #: Linearization at p̃
+    eps_true: np.ndarray
+    p_true: np.ndarray  #: true pixels p (n×3)
+    f: float  #: the focal length the controller reads (encoder f̂)
+    space: FeatureSpace  #: the space of the points in view (the scenario's if all are)
+    s_star: np.ndarray  #: its desired features
+    points: np.ndarray | None = None  #: indices of the points in view (None: all); p and lin are theirs
+
+
+@dataclass(slots=True)
 class FrameView:
     """The features of one delivered frame: the space and desired features of its visible points."""
 
     space: FeatureSpace
     s_star: np.ndarray
     points: np.ndarray | None  #: indices of the visible points (None: all)
+    key: tuple[int, ...]  #: the points as a tuple (empty: all), naming the subset
+    p: np.ndarray  #: their measured pixels
     lin: Linearization
+
+    @property
+    def references(self) -> tuple[int, ...] | None:
+        """The three-point references as target indices (None for other spaces)."""
+        refs = getattr(self.space, "references", None)
+        if refs is None or self.points is None:
+            return refs
+        return tuple(int(self.points[r]) for r in refs)
 
 
 class Perception:
@@ -52,11 +77,9 @@ class Perception:
         self.motion = np.zeros((steps + 1, len(sc.points_W), 2)) if predict else None
 
     def view(self, k: int, plant, twists: np.ndarray, f_rates: np.ndarray):
-        """The controller's :class:`~zoomvs.simulation.Observation` at step k. ``twists`` and ``f_rates``
-        are the commands of the steps before k (the run log). Raises GeometryError if a point is
+        """The controller's :class:`Observation` at step k. ``twists`` and ``f_rates`` are the camera
+        twists and zoom rates of the steps before k (the run log). Raises GeometryError if a point is
         behind the camera."""
-        from .simulation import Observation
-
         sc = self.sc
         P_C = points_in_frame(plant.X_WC, sc.points_W)
         p_true = sc.camera.project(P_C, plant.f)
@@ -68,7 +91,7 @@ class Perception:
             self._update_depth(frame, view, twists, f_rates)
             self.last = (frame, view)
         frame, view = self.last
-        p, lin = frame.p if view.points is None else frame.p[view.points], view.lin
+        p, lin = view.p, view.lin
         if self.motion is not None and k > frame.k:
             motion = self.motion[k] - self.motion[frame.k]
             p = p.copy()
@@ -90,44 +113,30 @@ class Perception:
     def _frame_view(self, frame: Frame) -> FrameView:
         """Features of a frame's visible points; raises TargetLost if too few are visible."""
         sc = self.sc
-        u, v = frame.p_true[:, 0], frame.p_true[:, 1]
-        inside = (u >= 0) & (u <= sc.camera.width) & (v >= 0) & (v <= sc.camera.height)
+        inside = sc.camera.inside(frame.p_true)
         points = None if inside.all() else np.flatnonzero(inside)
         key = () if points is None else tuple(points.tolist())
         if key not in self.subsets:
+            in_use = None if self.last is None else self.last[1].references
             try:
-                space = restrict(sc.space, points, self.p_star, frame.p, self._references())
+                space = restrict(sc.space, points, self.p_star, frame.p, in_use)
             except GeometryError as exc:
                 raise TargetLost(f"t = {frame.k * sc.dt:.2f} s: {exc}") from None
             self.subsets[key] = (space, space.features(self.p_star[points]))
         space, s_star = self.subsets[key]
-        if self.last is None or key != self._key(self.last[1]):
-            seen = "all points" if points is None else f"points {', '.join(str(i + 1) for i in points)}"
-            seen += " in view"
-            refs = getattr(space, "references", None)
-            if refs is not None:
-                original = refs if points is None else [int(points[r]) for r in refs]
-                seen += f"; references {', '.join(str(i + 1) for i in original)}"
-            self.events.append(f"t = {frame.k * sc.dt:.2f} s: {seen}")
         p = frame.p if points is None else frame.p[points]
-        return FrameView(space, s_star, points, linearize(space, p, self.model.intrinsics(frame.f), frame.f))
-
-    def _references(self) -> tuple[int, ...] | None:
-        """The three-point references in use, as target indices (None for other spaces or before the start)."""
-        if self.last is None or not hasattr(self.last[1].space, "references"):
-            return None
-        view = self.last[1]
-        refs = view.space.references
-        return tuple(refs) if view.points is None else tuple(int(view.points[r]) for r in refs)
-
-    @staticmethod
-    def _key(view: FrameView) -> tuple[int, ...]:
-        return () if view.points is None else tuple(view.points.tolist())
+        view = FrameView(space, s_star, points, key, p, linearize(space, p, self.model.intrinsics(frame.f), frame.f))
+        if self.last is None or key != self.last[1].key:
+            seen = "all points" if points is None else f"points {', '.join(str(i + 1) for i in points)}"
+            refs = view.references
+            self.events.append(f"t = {frame.k * sc.dt:.2f} s: {seen} in view"
+                               + ("" if refs is None else f"; references {', '.join(str(i + 1) for i in refs)}"))
+        return view
 
     def _update_depth(self, frame: Frame, view: FrameView, twists: np.ndarray, f_rates: np.ndarray) -> None:
         lin = view.lin
         s_tilde = view.space.error(lin.s, view.s_star)
-        if self.last is None or self._key(self.last[1]) != self._key(view):  # a new subset: no feature change to read
+        if self.last is None or self.last[1].key != view.key:  # a new subset: no feature change to read
             self.estimator.update(DepthObservation(s_tilde, frame.eps_true))
             return
         before, view_before = self.last

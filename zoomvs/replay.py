@@ -358,7 +358,7 @@ def animation_command(recording: Recording) -> dict[str, Any]:
     for j in range(len(keys)):
         at(_path("camera"), j).set_transform(recording.X_WC[j])
         at(_path("camera", "frustum"), j).set_property("scale", "vector3", frustum_scale(f_goal, recording.f[j]))
-    inside = np.array([recording.camera.inside(p) for p in recording.p])
+    inside = recording.camera.inside(recording.p)
     last = len(keys) - 1
     for i in range(inside.shape[1]):
         changes = [0] + [j for j in range(1, len(keys)) if inside[j, i] != inside[j - 1, i]] + [last]

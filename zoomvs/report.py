@@ -134,7 +134,7 @@ def plot_camera_frames(run: Run, path: Path, count: int = 6) -> Path:
             ax.add_patch(Rectangle((margin, margin), cam.width - 2 * margin, cam.height - 2 * margin, fill=False, ls="--", color="gray"))
         ax.plot(log.p[:k + 1, :, 0], log.p[:k + 1, :, 1], color="tab:blue", lw=0.6)
         ax.plot(run.p_star[:, 0], run.p_star[:, 1], "*", color="tab:red", ms=6)
-        inside = cam.inside(np.c_[log.p[k], np.ones(len(log.p[k]))])
+        inside = cam.inside(log.p[k])
         ax.plot(log.p[k, inside, 0], log.p[k, inside, 1], "o", color="tab:green", ms=4)
         ax.plot(log.p[k, ~inside, 0], log.p[k, ~inside, 1], "o", color="tab:red", ms=4)
         ax.set_xlim(-60, cam.width + 60)

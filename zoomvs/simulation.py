@@ -19,7 +19,7 @@ from .control import QPError, StepInput
 from .depth import DepthEstimator
 from .errors import GeometryError, TargetLost
 from .geometry import points_in_frame, pose_error
-from .perception import Perception
+from .perception import Observation, Perception
 from .sensing import Sensing
 from .spaces import FeatureSpace, linearize
 from .zoom import FixedZoom, ZoomRule
@@ -133,21 +133,6 @@ class Run:
         return self.outcome == "converged"
 
 
-@dataclass(slots=True)
-class Observation:
-    """What the camera sees at one step, and its linearization."""
-
-    P_C: np.ndarray  #: points in the camera frame (n×3)
-    p: np.ndarray  #: measured pixels p̃ (n×3): what the controller sees
-    lin: object  #: Linearization at p̃
-    eps_true: np.ndarray
-    p_true: np.ndarray  #: true pixels p (n×3)
-    f: float  #: the focal length the controller reads (encoder f̂)
-    space: FeatureSpace  #: the space of the points in view (the scenario's if all are)
-    s_star: np.ndarray  #: its desired features
-    points: np.ndarray | None = None  #: indices of the points in view (None: all); p and lin are theirs
-
-
 def observe(sc: Scenario, plant, s_star: np.ndarray) -> Observation:
     """The exact observation (no sensing effects) at the plant's camera pose and focal length, with the
     desired features s*; raises GeometryError if a point is behind the camera."""
@@ -242,7 +227,7 @@ def simulate(sc: Scenario, on_step=None) -> Run:
             log.v[k] = pin.difference(plant.model, q, plant.q) / dt
             log.twist[k] = inp.J_cam @ log.v[k]
     wall = time.perf_counter() - start
-    last = k if outcome in ("behind-camera", "solver-failure") else k + 1
+    last = k if outcome in ("behind-camera", "target-lost", "solver-failure") else k + 1  # step k was not logged
     log = log.trimmed(last)
     if noisy and outcome == "timeout":
         outcome, message = _judge_steady(log, sc)
@@ -266,8 +251,8 @@ def _judge_steady(log: RunLog, sc: Scenario) -> tuple[str, str]:
     figures = (f"steady-state pose error (RMS over the last {tol.steady_window:g} s): translation "
                f"{translation * 1e3:.3g} mm, rotation {rotation:.3g} rad")
     if translation <= tol.translation and rotation <= tol.rotation:
-        return "converged", f"under pixel noise, {figures}"
-    return "not-settled", f"under pixel noise, {figures}: above the tolerance"
+        return "converged", f"with noisy sensing, {figures}"
+    return "not-settled", f"with noisy sensing, {figures}: above the tolerance"
 
 
 def _judge_pose(X_WC: np.ndarray, X_goal: np.ndarray, tol: Tolerances, t: float) -> tuple[str, str]:
