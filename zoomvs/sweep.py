@@ -133,7 +133,7 @@ def load_sweep(path: str | Path, count: int | None = None) -> Sweep:
     starts = [{"start": {"rotvec": rng.uniform(st["rotvec_min"], st["rotvec_max"]).round(9).tolist(),
                          "goal_position_in_camera": rng.uniform(st["position_min"], st["position_max"]).round(9).tolist(),
                          "f_mm": float(np.round(rng.uniform(*st["f_mm"]), 6)), "q": None}} for _ in range(n)]
-    run = {key: value for key, value in data.get("run", {}).items()}
+    run = dict(data.get("run", {}))
     definition = json.dumps({"base": cfg[""]["base"], "factors": factors, "starts": starts, "run": run}, sort_keys=True)
     return Sweep(path.stem, path, cfg[""]["base"], factors, starts, run, hashlib.sha256(definition.encode()).hexdigest()[:16])
 
