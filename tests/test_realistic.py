@@ -14,7 +14,7 @@ def test_panda_realistic_converges_and_keeps_every_visible_point_inside_the_marg
     summary = summarize(run)
     assert run.outcome == "converged", run.message  # steady-state RMS within 1 mm and 5 mrad under 0.5 px noise
     assert summary["steady"]["translation_mm"] < 1.0 and summary["steady"]["rotation_rad"] < 5e-3
-    assert summary["time_outside_margin_s"] == 0.0 and summary["min_delta_px"] >= run.scenario.zoom.delta_min
+    assert summary["time_outside_margin_s"] == 0.0 and summary["min_delta_px"] >= run.scenario.zoom.margins.delta_min
     assert run.events == ["t = 0.00 s: all points in view; references 1, 2, 3"]  # no point ever left the view
     assert summary["joints"]["steps_outside_limits"] == 0 and summary["solver_failures"] == 0
     assert summary["joints"]["velocity_tracking_rms"] < 0.01  # rad/s: the torque plant follows the QP's q̇

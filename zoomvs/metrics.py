@@ -39,7 +39,7 @@ def summarize(run: Run) -> dict:
     cam = sc.camera
     p = log.p
     outside = ~cam.inside(p)
-    delta_min = getattr(sc.zoom, "delta_min", None)
+    delta_min = sc.zoom.margins.delta_min
     k_report = int(round(sc.report_time / sc.dt))
     depth_err = np.abs(1.0 / log.eps_hat[-1] - 1.0 / log.eps_true[-1]) * 1e3
     robot = sc.robot
@@ -75,8 +75,8 @@ def summarize(run: Run) -> dict:
         "time_outside_image_s": float(outside.any(axis=1).sum() * sc.dt),
         "time_lost_s": _time_lost(outside.any(axis=1), sc.dt),
         "points_outside_at_start": int(outside[0].sum()),
-        "time_outside_margin_s": float((log.delta < delta_min).sum() * sc.dt) if delta_min is not None else None,
-        "first_step_inside_margin": int(np.argmax(log.delta >= delta_min)) if delta_min is not None and (log.delta >= delta_min).any() else None,
+        "time_outside_margin_s": float((log.delta < delta_min).sum() * sc.dt),
+        "first_step_inside_margin": int(np.argmax(log.delta >= delta_min)) if (log.delta >= delta_min).any() else None,
         "joints": joints,
         "slack_max": float(log.slack.max()),
         "slack_time_s": float(slack_steps.sum() * sc.dt),

@@ -26,9 +26,8 @@ def _save(fig: plt.Figure, path: Path) -> Path:
 
 
 def _margins(zoom) -> list[tuple[float, str, str]]:
-    """(δ, line style, label) of the zoom policy's margins, if it has them."""
-    pairs = ((getattr(zoom, "delta_min", None), "--", "δ_min"), (getattr(zoom, "delta_max", None), ":", "δ_max"))
-    return [(d, style, label) for d, style, label in pairs if d is not None]
+    """(δ, line style, label) of the zoom policy's margins."""
+    return [(zoom.margins.delta_min, "--", "δ_min"), (zoom.margins.delta_max, ":", "δ_max")]
 
 
 def _finish(ax: plt.Axes, ylabel: str, xlabel: str | None = None) -> None:
@@ -125,13 +124,12 @@ def plot_camera_frames(run: Run, path: Path, count: int = 6) -> Path:
     inside the image, red outside)."""
     cam, log = run.scenario.camera, run.log
     last = len(log.t) - 1
-    frames = np.unique(np.r_[0, np.geomspace(min(50, last) or 1, max(last, 1), count - 1)].round().astype(int))
+    frames = np.unique(np.r_[0, np.geomspace(min(50, last) or 1, max(last, 1), count - 1)].round().astype(int)) if last else np.zeros(1, int)
     fig, axes = plt.subplots(1, len(frames), figsize=(2.6 * len(frames), 2.9))
-    margin = getattr(run.scenario.zoom, "delta_min", None)
+    margin = run.scenario.zoom.margins.delta_min
     for ax, k in zip(np.atleast_1d(axes), frames):
         ax.add_patch(Rectangle((0, 0), cam.width, cam.height, fill=False, color="k", lw=1.2))
-        if margin is not None:
-            ax.add_patch(Rectangle((margin, margin), cam.width - 2 * margin, cam.height - 2 * margin, fill=False, ls="--", color="gray"))
+        ax.add_patch(Rectangle((margin, margin), cam.width - 2 * margin, cam.height - 2 * margin, fill=False, ls="--", color="gray"))
         ax.plot(log.p[:k + 1, :, 0], log.p[:k + 1, :, 1], color="tab:blue", lw=0.6)
         ax.plot(run.p_star[:, 0], run.p_star[:, 1], "*", color="tab:red", ms=6)
         inside = cam.inside(log.p[k])

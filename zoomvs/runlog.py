@@ -30,7 +30,7 @@ def scenario_meta(sc: Scenario) -> dict[str, Any]:
     """What a viewer needs of a scenario besides the per-step arrays (JSON-ready)."""
     plant = {"type": "free-camera"} if sc.robot is None else {"type": "arm", "robot": sc.robot.name, "robot_file": str(sc.robot.path)}
     return {"camera": asdict(sc.camera), "plant": plant,
-            "zoom": {"delta_min": getattr(sc.zoom, "delta_min", None), "delta_max": getattr(sc.zoom, "delta_max", None)},
+            "zoom": {"delta_min": sc.zoom.margins.delta_min, "delta_max": sc.zoom.margins.delta_max},
             "X_goal": sc.X_goal.tolist(), "f_goal": sc.f_goal, "points_W": sc.points_W.tolist(), "dt": sc.dt}
 
 

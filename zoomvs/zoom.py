@@ -1,36 +1,52 @@
-"""Zoom policies: how f evolves from the visibility margin δ (SPEC §5, the paper's §3.2 corrected)."""
+"""Zoom policies: how f evolves from the visibility margin δ (SPEC §5, the paper's §3.2 corrected).
+
+Every policy carries the :class:`Margins` (δ_min, δ_max): they are the one definition of the margins,
+read by the rule, the QP's visibility barrier, the metrics, the report and the run log.
+"""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from .errors import ConfigError
 
 
 @dataclass(frozen=True)
+class Margins:
+    """The visibility margins on δ = min_i min(u_i, v_i, W − u_i, H − v_i), in px: points should stay
+    δ_min from the border (the barrier's bound); beyond δ_max the image has room to zoom in."""
+
+    delta_min: float = 40.0
+    delta_max: float = 100.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.delta_min) and math.isfinite(self.delta_max)):
+            raise ConfigError(f"zoom: delta_min and delta_max must be finite (got {self.delta_min}, {self.delta_max})")
+        if not self.delta_min < self.delta_max:
+            raise ConfigError(f"zoom: delta_min ({self.delta_min:g} px) must be smaller than delta_max ({self.delta_max:g} px)")
+
+
+@dataclass(frozen=True)
 class ZoomRule:
-    """The paper's region rule on δ = min_i min(u_i, v_i, W − u_i, H − v_i):
+    """The paper's region rule on δ:
     δ < δ_min: zoom out, f ← f e^(−ρ_out dt); δ > δ_max: zoom in, f ← f e^(+ρ_in dt); else hold;
     then f is clipped to the lens range."""
 
-    delta_min: float = 40.0  #: px
-    delta_max: float = 100.0  #: px
+    margins: Margins = field(default_factory=Margins)
     rho_out: float = 0.5  #: 1/s
     rho_in: float = 0.1  #: 1/s
     name: str = "rule"
 
     def __post_init__(self) -> None:
-        if not self.delta_min < self.delta_max:
-            raise ConfigError(f"zoom: delta_min ({self.delta_min:g} px) must be smaller than delta_max ({self.delta_max:g} px)")
         if self.rho_out < 0 or self.rho_in < 0:
             raise ConfigError(f"zoom: rho_out and rho_in must be non-negative (got {self.rho_out}, {self.rho_in})")
 
     def log_rate(self, delta: float) -> float:
         """d ln f / dt for the margin δ."""
-        if delta < self.delta_min:
+        if delta < self.margins.delta_min:
             return -self.rho_out
-        if delta > self.delta_max:
+        if delta > self.margins.delta_max:
             return self.rho_in
         return 0.0
 
@@ -40,8 +56,9 @@ class ZoomRule:
 
 @dataclass(frozen=True)
 class FixedZoom:
-    """f never changes."""
+    """f never changes; the margins still define visibility (the barrier, the metrics)."""
 
+    margins: Margins = field(default_factory=Margins)
     name: str = "fixed"
 
     def next_focal_length(self, f: float, delta: float, dt: float, f_range: tuple[float, float]) -> float:
@@ -51,12 +68,13 @@ class FixedZoom:
 ZOOM_NAMES = ("rule", "fixed")
 
 
-def make_zoom(name: str, **options) -> ZoomRule | FixedZoom:
-    """Build a zoom policy by name: one of :data:`ZOOM_NAMES`."""
+def make_zoom(name: str, margins: Margins | None = None, **options) -> ZoomRule | FixedZoom:
+    """Build a zoom policy by name (one of :data:`ZOOM_NAMES`) with its visibility margins."""
+    margins = margins or Margins()
     if name == "rule":
-        return ZoomRule(**options)
+        return ZoomRule(margins, **options)
     if name == "fixed":
         if options:
             raise ConfigError(f"zoom policy 'fixed' takes no options (got {sorted(options)})")
-        return FixedZoom()
+        return FixedZoom(margins)
     raise ConfigError(f"unknown zoom policy {name!r}; allowed: {', '.join(ZOOM_NAMES)}")
