@@ -34,12 +34,12 @@ class ZoomCamera:
         if not (self.ku > 0 and self.kv > 0):
             raise ConfigError(f"camera: ku and kv must be positive (got ku={self.ku}, kv={self.kv})")
         if not 0 < self.theta < np.pi:
-            raise ConfigError(f"camera: the axis angle theta must be in (0, π) rad (got {self.theta})")
+            raise ConfigError(f"camera: the axis angle theta_deg must be in (0, 180)° (got {np.rad2deg(self.theta):g}°)")
         if not (self.width > 0 and self.height > 0):
-            raise ConfigError(f"camera: the image size must be positive (got {self.width}×{self.height})")
+            raise ConfigError(f"camera: the image_size must be positive (got {self.width:g}×{self.height:g})")
         lo, hi = self.f_range
         if not 0 < lo < hi:
-            raise ConfigError(f"camera: the lens range f_range must satisfy 0 < min < max (got {self.f_range})")
+            raise ConfigError(f"camera: the lens range f_range_mm must satisfy 0 < min < max (got [{lo * 1e3:g}, {hi * 1e3:g}] mm)")
         object.__setattr__(self, "_tan_theta", float(np.tan(self.theta)))
         object.__setattr__(self, "_sin_theta", float(np.sin(self.theta)))
         object.__setattr__(self, "_K", {})  # K(f) by f, for the few focal lengths in use at a time

@@ -8,17 +8,11 @@ found by name; any other file is found by path.
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 from .camera import ZoomCamera
 from . import catalog
@@ -34,18 +28,16 @@ from .schema import REQUIRED, boolean, choice, integer, number, string, string_l
 from .geometry import points_in_frame, pose, rotation_from_rotvec
 from .simulation import Scenario, Tolerances
 from .spaces import SPACE_NAMES, make_space
-from .zoom import ZOOM_NAMES, ZoomRule, make_zoom
+from .zoom import ZOOM_NAMES, Margins, ZoomRule, make_zoom
 
 CONTROLLER_NAMES = ("pseudo-inverse", "qp")
 
 
 # ---------------------------------------------------------------- experiment-specific value checks
 def _points(value: Any, where: str) -> np.ndarray:
-    ok = isinstance(value, list) and len(value) >= 3 and all(
-        isinstance(row, list) and len(row) == 3 and all(isinstance(x, (int, float)) for x in row) for row in value)
-    if not ok:
+    if not (isinstance(value, list) and len(value) >= 3 and all(isinstance(row, list) for row in value)):
         raise ConfigError(f"{where} must be a list of at least 3 points [x, y, z] (m)")
-    return np.array(value, dtype=float)
+    return np.array([vector(3)(row, f"{where}[{i}]") for i, row in enumerate(value)])
 
 
 def _initial_depths(value: Any, where: str) -> str | np.ndarray:
@@ -84,7 +76,7 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[Any, str], Any], Any]]] = {
                  "max_condition": (number(positive=True), 100.0), "angle_weight": (number(positive=True), 1.0)},
     "depth": {"estimator": (choice(ESTIMATOR_NAMES), "adaptive"), "initial": (_initial_depths, "start"),
               "initial_scale": (number(positive=True), 1.0), "initial_error": (number(non_negative=True), 0.0),
-              "seed": (integer(), 0),
+              "seed": (integer(non_negative=True), 0),
               "gamma1": (number(non_negative=True), 1.0), "gamma2": (number(non_negative=True), 1e3),
               "depth_range": (vector(2, positive=True), np.array([0.1, 10.0]))},
     "zoom": {"policy": (choice(ZOOM_NAMES), "rule"), "delta_min": (number(), 40.0),
@@ -108,7 +100,7 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[Any, str], Any], Any]]] = {
     "sensing": {"pixel_noise_px": (number(non_negative=True), 0.0), "quantization_px": (number(non_negative=True), 0.0),
                 "camera_rate_hz": (number(positive=True), None), "latency_s": (number(non_negative=True), 0.0),
                 "between_frames": (choice(BETWEEN_FRAMES), "hold"), "f_noise_mm": (number(non_negative=True), 0.0),
-                "seed": (integer(), 0)},
+                "seed": (integer(non_negative=True), 0)},
     # the controller's camera model K̂ differs from the true camera by these (the true camera is [camera])
     "calibration": {"ku_scale": (number(positive=True), 1.0), "kv_scale": (number(positive=True), 1.0),
                     "u0_offset_px": (number(), 0.0), "v0_offset_px": (number(), 0.0), "skew_deg": (number(), 0.0),
@@ -141,12 +133,7 @@ def _read(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, Any]:
     """Raw TOML of ``path`` with its ``extends`` chain merged (the child's keys win)."""
     if path.resolve() in chain:
         raise ConfigError(f"{path}: 'extends' makes a cycle ({' -> '.join(p.name for p in chain + (path,))})")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot be read: {exc.strerror}") from None
+    data = catalog.read_toml(path)
     parent_name = data.pop("extends", None)
     if parent_name is None:
         return data
@@ -260,14 +247,15 @@ def _controller(cfg: dict, law: str, camera: ZoomCamera, f_rate_max: float, zoom
     if law == "pseudo-inverse":
         return PseudoInverseController(ctl["gain"], zoom, camera.f_range)
     solvers = tuple(s for s in (ctl["solver"], ctl["fallback_solver"]) if s)
-    check_solvers(solvers, f"{path}: controller.solver")
+    for key in ("solver", "fallback_solver"):
+        check_solvers((ctl[key],) if ctl[key] else (), f"{path}: controller.{key}")
     tasks = [FeatureTask(ctl["gain"], ctl["feature_weight"]), DampingTask(ctl["damping"], ctl["damping_zoom"], ctl["damping_null"])]
     if isinstance(zoom, ZoomRule):
         tasks.append(ZoomTask(zoom, ctl["zoom_reference"], ctl["zoom_weight"]))
     rate = f_rate_max if isinstance(zoom, ZoomRule) else 0.0  # a fixed zoom policy pins ζ = 0
     visibility = None
     if ctl["visibility"]:
-        visibility = VisibilityBarrier(getattr(zoom, "delta_min", 40.0), camera.width, camera.height,
+        visibility = VisibilityBarrier(zoom.margins.delta_min, camera.width, camera.height,
                                        ctl["visibility_alpha"], ctl["slack_penalty"], buffer=ctl["visibility_buffer"])
     limits = None
     if ctl["joint_limits"] and robot is not None:
@@ -323,10 +311,9 @@ def load_experiment(name_or_path: str, controller: str | None = None,
     make_estimator(depth["estimator"], eps0, **est_options)  # validate the options now, not mid-run
 
     zoom_cfg = cfg["zoom"]
-    zoom_options = {k: zoom_cfg[k] for k in ("delta_min", "delta_max", "rho_out", "rho_in")} \
-        if zoom_cfg["policy"] == "rule" else {}
+    zoom_options = {k: zoom_cfg[k] for k in ("rho_out", "rho_in")} if zoom_cfg["policy"] == "rule" else {}
     try:
-        zoom = make_zoom(zoom_cfg["policy"], **zoom_options)
+        zoom = make_zoom(zoom_cfg["policy"], Margins(zoom_cfg["delta_min"], zoom_cfg["delta_max"]), **zoom_options)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
     law = controller or cfg["controller"]["law"]
@@ -346,6 +333,10 @@ def load_experiment(name_or_path: str, controller: str | None = None,
                               run["steady_window"]),
         description=cfg[""]["description"], settings=cfg, robot=robot, estimator=depth["estimator"],
         sensing=_sensing(cfg, run["dt"], path), camera_model=_camera_model(cfg["calibration"], camera, path))
+    try:
+        scenario.steps
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
     paper = cfg["paper"] if cfg["paper"]["label"] else None
     return Experiment(path.stem, path, scenario, cfg[""]["group"], paper, cfg[""]["compare"], robot)
 

@@ -78,7 +78,7 @@ class AdaptiveDepth(DepthEstimator):
             raise ConfigError(f"adaptive depth: gains must be non-negative (got gamma1={gamma1}, gamma2={gamma2})")
         z_min, z_max = depth_range
         if not 0 < z_min < z_max:
-            raise ConfigError(f"adaptive depth: depth_range must satisfy 0 < min < max (got {depth_range})")
+            raise ConfigError(f"adaptive depth: depth_range must satisfy 0 < min < max (got [{z_min:g}, {z_max:g}] m)")
         super().__init__(initial)
         self.gamma1, self.gamma2 = gamma1, gamma2
         self.eps_bounds = (1.0 / z_max, 1.0 / z_min)

@@ -50,7 +50,7 @@ class FrameView:
     space: FeatureSpace
     s_star: np.ndarray
     points: np.ndarray | None  #: indices of the visible points (None: all)
-    key: tuple[int, ...]  #: the points as a tuple (empty: all), naming the subset
+    key: tuple[int, ...]  #: the visible points as a tuple, naming the subset
     p: np.ndarray  #: their measured pixels
     lin: Linearization
 
@@ -64,17 +64,18 @@ class FrameView:
 
 
 class Perception:
-    def __init__(self, sc, estimator: DepthEstimator, s_star: np.ndarray, steps: int) -> None:
+    def __init__(self, sc, estimator: DepthEstimator, s_star: np.ndarray) -> None:
         self.sc, self.estimator = sc, estimator
         self.model = sc.camera_model or sc.camera  #: K̂(f): what the controller believes the camera is
         self.sensor = sc.sensing.sensor(sc.dt)
         self.p_star = sc.desired_image()
-        self.subsets: dict[tuple[int, ...], tuple[FeatureSpace, np.ndarray]] = {(): (sc.space, s_star)}
+        self.subsets: dict[tuple[int, ...], tuple[FeatureSpace, np.ndarray]] = {tuple(range(len(sc.points_W))): (sc.space, s_star)}
         self.events: list[str] = []  #: changes of the visible subset and of the references, with their times
         self.last: tuple[Frame, FrameView] | None = None  #: the newest delivered frame
         predict = sc.sensing.between_frames == "predict"
-        #: M_k = Σ_{i<k} ṗ̂_i dt, the predicted pixel motion since the start (predict only)
-        self.motion = np.zeros((steps + 1, len(sc.points_W), 2)) if predict else None
+        #: k -> M_k = Σ_{i<k} ṗ̂_i dt, the predicted pixel motion since the start (predict only), kept from
+        #: the newest delivered frame's step on
+        self.motion = {0: np.zeros((len(sc.points_W), 2))} if predict else None
 
     def view(self, k: int, plant, twists: np.ndarray, f_rates: np.ndarray):
         """The controller's :class:`Observation` at step k. ``twists`` and ``f_rates`` are the camera
@@ -90,6 +91,8 @@ class Perception:
             view = self._frame_view(frame)
             self._update_depth(frame, view, twists, f_rates)
             self.last = (frame, view)
+            if self.motion is not None:  # the prediction starts from this frame: older motion is not read again
+                self.motion = {i: M for i, M in self.motion.items() if i >= frame.k}
         frame, view = self.last
         p, lin = view.p, view.lin
         if self.motion is not None and k > frame.k:
@@ -104,18 +107,19 @@ class Perception:
         ṗ̂ = J_p v + d ζ."""
         if self.motion is not None:
             rate = (J_p @ twist + obs.lin.d * zeta).reshape(-1, 2) * self.sc.dt
-            self.motion[k + 1] = self.motion[k]
+            M = self.motion[k].copy()
             if obs.points is None:
-                self.motion[k + 1] += rate
+                M += rate
             else:
-                self.motion[k + 1, obs.points] += rate
+                M[obs.points] += rate
+            self.motion[k + 1] = M
 
     def _frame_view(self, frame: Frame) -> FrameView:
         """Features of a frame's visible points; raises TargetLost if too few are visible."""
         sc = self.sc
         inside = sc.camera.inside(frame.p_true)
         points = None if inside.all() else np.flatnonzero(inside)
-        key = () if points is None else tuple(points.tolist())
+        key = tuple(np.flatnonzero(inside).tolist())
         if key not in self.subsets:
             in_use = None if self.last is None else self.last[1].references
             try:

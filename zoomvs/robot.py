@@ -10,17 +10,11 @@ z optical axis), intrinsics, lens range and zoom-rate limit. Loading adds an ope
 from __future__ import annotations
 
 import functools
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 from . import catalog
 from .camera import ZoomCamera
@@ -146,11 +140,7 @@ def _full_model(spec: dict, path: Path, visual: bool = False) -> tuple[pin.Model
 def load_robot(name_or_path: str) -> Robot:
     """Read, validate and build a robot description; every bad input raises a ConfigError."""
     path = robot_path(name_or_path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    cfg = validate(data, path, SCHEMA)
+    cfg = validate(catalog.read_toml(path), path, SCHEMA)
     full, q_ref, _ = _full_model(cfg["model"], path)
 
     joint_names = list(full.names)[1:]

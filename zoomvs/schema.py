@@ -6,6 +6,7 @@ message that starts with ``where`` (the file and the key). Shared by experiment 
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any, Callable
 
@@ -17,10 +18,19 @@ Check = Callable[[Any, str], Any]
 REQUIRED = object()  #: default of a key that must be given
 
 
-def number(positive: bool = False, non_negative: bool = False) -> Callable[[Any, str], float]:
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def number(positive: bool = False, non_negative: bool = False, maximum: float | None = None) -> Callable[[Any, str], float]:
+    """A finite number (NaN and ±inf are refused), optionally > 0, ≥ 0 or ≤ ``maximum``."""
     def check(value: Any, where: str) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
+        if not _is_number(value):
             raise ConfigError(f"{where} must be a number (got {value!r})")
+        if not math.isfinite(value):
+            raise ConfigError(f"{where} must be a finite number (got {value!r})")
+        if maximum is not None and value > maximum:
+            raise ConfigError(f"{where} must be at most {maximum:g} (got {value!r})")
         if positive and not value > 0:
             raise ConfigError(f"{where} must be positive (got {value!r})")
         if non_negative and value < 0:
@@ -29,10 +39,12 @@ def number(positive: bool = False, non_negative: bool = False) -> Callable[[Any,
     return check
 
 
-def integer(allowed: tuple[int, ...] | None = None) -> Callable[[Any, str], int]:
+def integer(allowed: tuple[int, ...] | None = None, non_negative: bool = False) -> Callable[[Any, str], int]:
     def check(value: Any, where: str) -> int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{where} must be an integer (got {value!r})")
+        if non_negative and value < 0:
+            raise ConfigError(f"{where} must be a non-negative integer (got {value!r})")
         if allowed is not None and value not in allowed:
             raise ConfigError(f"{where} must be one of {', '.join(map(str, allowed))} (got {value!r})")
         return value
@@ -54,11 +66,14 @@ def string(value: Any, where: str) -> str:
 
 
 def vector(length: int | None, positive: bool = False) -> Callable[[Any, str], np.ndarray]:
+    """A list of finite numbers (of ``length`` if given), optionally all > 0."""
     def check(value: Any, where: str) -> np.ndarray:
-        ok = isinstance(value, list) and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)
+        ok = isinstance(value, list) and all(_is_number(x) for x in value)
         if not ok or (length is not None and len(value) != length):
             size = f"{length} numbers" if length else "a list of numbers"
             raise ConfigError(f"{where} must be {size} (got {value!r})")
+        if not all(math.isfinite(x) for x in value):
+            raise ConfigError(f"{where} must be finite numbers (got {value!r})")
         array = np.array(value, dtype=float)
         if positive and np.any(array <= 0):
             raise ConfigError(f"{where} must be positive (got {value!r})")

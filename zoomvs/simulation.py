@@ -17,12 +17,15 @@ import pinocchio as pin
 from .camera import ZoomCamera
 from .control import QPError, StepInput
 from .depth import DepthEstimator
-from .errors import GeometryError, TargetLost
+from .errors import ConfigError, GeometryError, TargetLost
 from .geometry import points_in_frame, pose_error
 from .perception import Observation, Perception
 from .sensing import Sensing
 from .spaces import FeatureSpace, linearize
 from .zoom import FixedZoom, ZoomRule
+
+LOG_CHUNK = 4096  #: steps of run log allocated at first; the log doubles when full
+MAX_STEPS = 2_000_000  #: control steps a run may take (t_max / dt): its log then needs about 2 GB
 
 #: run outcomes; only "converged" is a success
 OUTCOMES = {
@@ -58,7 +61,7 @@ class Scenario:
     controller: object  #: has command(StepInput) -> Command and a name
     make_estimator: object  #: () -> DepthEstimator
     make_plant: object  #: () -> plant
-    zoom: ZoomRule | FixedZoom  #: the visibility margins (δ_min, δ_max) and the paper's rule
+    zoom: ZoomRule | FixedZoom  #: the zoom policy and its visibility margins (zoom.margins: δ_min, δ_max), the one definition of them
     X_start: np.ndarray
     f_start: float
     X_goal: np.ndarray
@@ -73,6 +76,15 @@ class Scenario:
     estimator: str = ""  #: name of the depth estimator make_estimator builds
     sensing: Sensing = field(default_factory=Sensing)  #: what the controller measures of the image and the lens
     camera_model: ZoomCamera | None = None  #: the controller's K̂(f) if it differs from the camera (calibration error)
+
+    @property
+    def steps(self) -> int:
+        """Control steps up to the time limit (the first at t = 0); at most :data:`MAX_STEPS`."""
+        steps = self.t_max / self.dt + 1
+        if not steps <= MAX_STEPS:
+            raise ConfigError(f"run.t_max / run.dt = {self.t_max:g} s / {self.dt:g} s asks for {steps:.3g} control steps; "
+                              f"a run may take at most {MAX_STEPS:,} (shorten t_max or lengthen dt)")
+        return int(round(steps - 1)) + 1
 
     def desired_image(self) -> np.ndarray:
         return self.camera.project(points_in_frame(self.X_goal, self.points_W), self.f_goal)
@@ -110,12 +122,25 @@ class RunLog:
                    z((steps, n)), z((steps, n)), z((steps, 6)), z(steps), z(steps), z((steps, nq)),
                    z((steps, nv)), z((steps, nv)), z(steps), z(steps), z(steps), z(steps), z(steps), z(steps))
 
+    @property
+    def capacity(self) -> int:
+        return len(self.t)
+
+    def grown(self, capacity: int) -> "RunLog":
+        """A copy with room for ``capacity`` steps (the rows so far kept): a run's log grows in chunks, so
+        its memory follows the steps it ran, not its time limit."""
+        return RunLog(**{name: np.concatenate([value, np.zeros((capacity - len(value), *value.shape[1:]))])
+                         for name, value in vars(self).items()})
+
     def trimmed(self, k: int) -> "RunLog":
         return RunLog(**{name: value[:k] for name, value in vars(self).items()})
 
     @property
     def error_norm(self) -> np.ndarray:
-        return np.sqrt(np.nansum(self.s_tilde ** 2, axis=1))  # NaN pads the rows of fewer features
+        """‖s̃‖ per step; NaN pads the rows of fewer features, and a row without features (the target
+        lost) is NaN."""
+        norm = np.sqrt(np.nansum(self.s_tilde ** 2, axis=1))
+        return np.where(np.isnan(self.s_tilde).all(axis=1), np.nan, norm) if self.s_tilde.shape[1] else norm
 
 
 @dataclass
@@ -161,23 +186,27 @@ def simulate(sc: Scenario, on_step=None) -> Run:
     noisy = sc.sensing.noisy
     q = getattr(plant, "q", None)
     dt, n = sc.dt, len(sc.points_W)
-    steps = int(round(sc.t_max / dt)) + 1
-    log = RunLog.allocate(steps, n, len(s_star), 0 if q is None else len(q), plant.nv)
-    best = np.empty(steps)  # best ‖s̃‖ so far, for the stall test
+    steps = sc.steps
+    log = RunLog.allocate(min(steps, LOG_CHUNK), n, len(s_star), 0 if q is None else len(q), plant.nv)
+    best = np.empty(log.capacity)  # best ‖s̃‖ so far, for the stall test
     window = max(1, int(round(tol.stall_window / dt)))
     outcome, message = "timeout", f"time limit {sc.t_max:g} s reached"
-    perception = Perception(sc, estimator, s_star, steps)
+    perception = Perception(sc, estimator, s_star)
     space_in_view, k_view = space, 0
     f_min, f_max = sc.camera.f_range
     f_scale = sc.sensing.f_scale
     start = time.perf_counter()
     k = 0
     for k in range(steps):
+        if k == log.capacity:
+            log = log.grown(min(steps, 2 * k))
+            best = np.concatenate([best, np.empty(log.capacity - k)])
         f = plant.f
         try:
             obs = perception.view(k, plant, log.twist, log.f_rate)
         except TargetLost as exc:
             outcome, message = "target-lost", str(exc)
+            _log_unseen_state(log, k, sc, plant, estimator.eps)
             break
         except GeometryError as exc:
             outcome, message = "behind-camera", f"t = {k * dt:.2f} s: {exc}"
@@ -227,11 +256,23 @@ def simulate(sc: Scenario, on_step=None) -> Run:
             log.v[k] = pin.difference(plant.model, q, plant.q) / dt
             log.twist[k] = inp.J_cam @ log.v[k]
     wall = time.perf_counter() - start
-    last = k if outcome in ("behind-camera", "target-lost", "solver-failure") else k + 1  # step k was not logged
+    last = k if outcome in ("behind-camera", "solver-failure") else k + 1  # step k was not logged
     log = log.trimmed(last)
     if noisy and outcome == "timeout":
         outcome, message = _judge_steady(log, sc)
     return Run(sc, log, p_star[:, :2], outcome, message, wall, perception.events)
+
+
+def _log_unseen_state(log: RunLog, k: int, sc: Scenario, plant, eps_hat: np.ndarray) -> None:
+    """Log step k, at which too few points are in view to servo: the true state (pose, f, pixels, δ,
+    depths, joints), no features (s̃ is NaN) and no command."""
+    P_C = points_in_frame(plant.X_WC, sc.points_W)
+    p = sc.camera.project(P_C, plant.f)
+    log.t[k], log.X_WC[k], log.f[k], log.p[k] = k * sc.dt, plant.X_WC, plant.f, p[:, :2]
+    log.eps_hat[k], log.eps_true[k], log.s_tilde[k] = eps_hat, 1.0 / P_C[:, 2], np.nan
+    log.delta[k] = sc.camera.border_distance(p)
+    if log.q.shape[1]:
+        log.q[k] = plant.q
 
 
 def steady_error(log: RunLog, X_goal: np.ndarray, window: float, dt: float) -> tuple[float, float]:
