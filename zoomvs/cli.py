@@ -26,6 +26,7 @@ def _run_one(name: str, out_dir: Path, figures: bool, quiet: bool, view: float |
     from .simulation import simulate
 
     experiment = load_experiment(name)
+    _make_folder(out_dir)
     if view is None:
         run = simulate(experiment.scenario)
     else:
@@ -60,6 +61,14 @@ def _run_one(name: str, out_dir: Path, figures: bool, quiet: bool, view: float |
         print(f"wrote         {out_dir / 'log.npz'}" + (f", {out_dir / 'report.md'}, {out_dir / 'figures'}/" if figures else ""))
         print()
     return summary, experiment.paper
+
+
+def _make_folder(path: Path) -> None:
+    """Create an output folder before any work, or raise a ZoomvsError naming it."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ZoomvsError(f"cannot create the output folder {path}: {exc.strerror}") from None
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -190,6 +199,9 @@ def main(argv: list[str] | None = None) -> int:
     except ZoomvsError as exc:
         print(f"zoomvs: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C: files already written stay whole (they are written atomically)
+        print("zoomvs: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":  # pragma: no cover

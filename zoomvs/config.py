@@ -31,6 +31,7 @@ from .spaces import SPACE_NAMES, make_space
 from .zoom import ZOOM_NAMES, Margins, ZoomRule, make_zoom
 
 CONTROLLER_NAMES = ("pseudo-inverse", "qp")
+MAX_GAIN = 1e12  #: the adaptive depth law's γ1, γ2 at most: beyond, I + γ2 dt WᵀW loses its precision (1e308 overflows)
 
 
 # ---------------------------------------------------------------- experiment-specific value checks
@@ -77,7 +78,8 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[Any, str], Any], Any]]] = {
     "depth": {"estimator": (choice(ESTIMATOR_NAMES), "adaptive"), "initial": (_initial_depths, "start"),
               "initial_scale": (number(positive=True), 1.0), "initial_error": (number(non_negative=True), 0.0),
               "seed": (integer(non_negative=True), 0),
-              "gamma1": (number(non_negative=True), 1.0), "gamma2": (number(non_negative=True), 1e3),
+              "gamma1": (number(non_negative=True, maximum=MAX_GAIN), 1.0),
+              "gamma2": (number(non_negative=True, maximum=MAX_GAIN), 1e3),
               "depth_range": (vector(2, positive=True), np.array([0.1, 10.0]))},
     "zoom": {"policy": (choice(ZOOM_NAMES), "rule"), "delta_min": (number(), 40.0),
              "delta_max": (number(), 100.0), "rho_out": (number(non_negative=True), 0.5),
