@@ -59,6 +59,9 @@ EXPERIMENTS = {
     "out under a file": ({"afile": ""}, ["run", "paper-sim2", "--out", "afile/sub"],
                          "cannot create the output folder afile/sub/paper-sim2: Not a directory"),
     "out in /proc": ({}, ["run", "paper-sim2", "--out", "/proc/1/x"], "cannot create the output folder /proc/1/x/paper-sim2"),
+    "bench steps 0": ({}, ["bench", "paper", "--steps", "0"],
+                      "argument --steps: must be at least 1 (got 0) (see zoomvs bench --help)"),
+    "unknown command": ({}, ["nosuch"], "argument command: invalid choice: 'nosuch'"),
 }
 
 

@@ -156,8 +156,26 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors as every other error: one line ``zoomvs: error: …``, exit status 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"zoomvs: error: {message} (see {self.prog} --help)\n")
+
+
+def _count(text: str) -> int:
+    """A whole number ≥ 1 (an argparse type)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number (got {text!r})") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1 (got {value})")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="zoomvs", description="Depth-adaptive zooming visual servoing.")
+    parser = _Parser(prog="zoomvs", description="Depth-adaptive zooming visual servoing.")
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run an experiment (a shipped name, a TOML path, or the group 'paper')")
     run.add_argument("experiment")
@@ -173,8 +191,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="benchmark the control step")
     bench.add_argument("target", choices=["paper", "panda", "sweep"],
                        help="paper: the free-camera simulations; panda: the QP on Panda and UR5; sweep: runs/s and parallel efficiency")
-    bench.add_argument("--steps", type=int, default=5000, help="control steps timed (default 5000)")
-    bench.add_argument("--repeats", type=int, default=7, help="whole simulations timed (paper; default 7)")
+    bench.add_argument("--steps", type=_count, default=5000, help="control steps timed (default 5000)")
+    bench.add_argument("--repeats", type=_count, default=7, help="whole simulations timed (paper; default 7)")
     bench.set_defaults(func=cmd_bench)
     sweep = sub.add_parser("sweep", help="run an ablation sweep on all cores or on a Dask cluster (resumable)")
     sweep.add_argument("sweep", help="a shipped sweep name or a sweep TOML path")
