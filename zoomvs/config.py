@@ -153,6 +153,22 @@ def _read(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, Any]:
     return merged
 
 
+def definition_files(name_or_path: str) -> list[Path]:
+    """The files that define an experiment, in order: its own file, each file of its ``extends`` chain
+    (child first) and, for an arm, its robot description file; a ConfigError names a file of the chain
+    that cannot be found, read or parsed (a sweep's fingerprint hashes these files)."""
+    from .robot import robot_path
+
+    files = [experiment_path(name_or_path)]
+    plant = _read(files[0]).get("plant")  # reads the whole chain: refuses a cycle or a bad file, naming it
+    while isinstance(parent := catalog.read_toml(files[-1]).get("extends"), str):
+        candidate = files[-1].parent / parent  # found as _read finds it
+        files.append(candidate if candidate.suffix == ".toml" and candidate.is_file() else experiment_path(parent))
+    if isinstance(plant, dict) and plant.get("type") == "arm" and isinstance(plant.get("robot"), str):
+        files.append(robot_path(plant["robot"]))
+    return files
+
+
 # ---------------------------------------------------------------- building the scenario
 @dataclass
 class Experiment:
