@@ -132,3 +132,23 @@ def test_ctrl_c_exits_130_without_a_traceback(tmp_path):
     _, err = process.communicate(timeout=60)
     assert process.returncode == 130 and err.strip() == "zoomvs: interrupted", err
     assert snapshot(tmp_path) == before
+
+
+def test_the_run_log_grows_in_chunks(monkeypatch):
+    """Memory follows the steps run, not the time limit; the rows are those of a log allocated at once."""
+    import tracemalloc
+
+    import zoomvs.simulation as simulation
+
+    scenario = load_experiment("paper-sim2").scenario
+    scenario.t_max = 10_000.0  # 1,000,001 steps: about 1 GB if the log were allocated for all of them
+    tracemalloc.start()
+    run = simulate(scenario)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert run.outcome == "converged" and peak < 100e6, peak
+    scenario.t_max = 5.0
+    whole = simulate(scenario).log
+    monkeypatch.setattr(simulation, "LOG_CHUNK", 7)
+    grown = simulate(scenario).log
+    assert all(np.array_equal(getattr(whole, name), getattr(grown, name)) for name in vars(whole))
