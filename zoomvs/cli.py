@@ -137,6 +137,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
 def cmd_sweep(args: argparse.Namespace) -> int:
     from .sweep import InlineExecutor, dask_executor, load_sweep, run_sweep, summary_table, write_outputs
 
+    if args.workers < 0:
+        raise ZoomvsError(f"--workers must be 0 (all cores) or a number of processes (got {args.workers})")
     sweep = load_sweep(args.sweep, count=args.starts)
     out = Path(args.out) / sweep.name
     if args.scheduler:
@@ -198,7 +200,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("sweep", help="a shipped sweep name or a sweep TOML path")
     sweep.add_argument("--workers", type=int, default=0, help="local processes (default: all cores; 1 runs inline)")
     sweep.add_argument("--scheduler", metavar="ADDRESS", help="run on the Dask distributed scheduler at ADDRESS")
-    sweep.add_argument("--starts", type=int, help="override the number of starts per variant")
+    sweep.add_argument("--starts", type=_count, help="override the number of starts per variant")
     sweep.add_argument("--out", default="runs/sweeps", help="output folder (default runs/sweeps/)")
     sweep.add_argument("--quiet", action="store_true", help="no progress bar")
     sweep.set_defaults(func=cmd_sweep)
