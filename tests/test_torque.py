@@ -165,7 +165,7 @@ ARM = 'extends = "panda-qp"\n[plant]\ntype = "arm"\nrobot = "panda"\n'
 @pytest.mark.parametrize("text, message", [
     (ARM + 'actuation = "torque"\ntracking = "pid"\n', f"plant.tracking = 'pid' is not allowed; allowed: {', '.join(TRACKING)}"),
     (ARM + 'actuation = "force"\n', "plant.actuation = 'force' is not allowed; allowed: velocity, torque"),
-    (ARM + 'actuation = "torque"\nsubstep_s = 0.02\n', "plant.substep_s = 0.02 s must not exceed run.dt = 0.01 s"),
+    (ARM + 'actuation = "torque"\nsubstep_s = 0.02\n', "plant.substep_s = 0.02 s must lie in [run.dt / 10,000, run.dt] = [1e-06, 0.01] s"),
     (ARM + 'actuation = "torque"\nzoom_lag_s = -1\n', "plant.zoom_lag_s must be non-negative (got -1)"),
     ('extends = "paper-sim2"\n[plant]\nactuation = "torque"\n', 'plant.actuation = "torque" needs an arm (plant.type = "arm")'),
 ])

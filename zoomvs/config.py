@@ -31,6 +31,7 @@ from .spaces import SPACE_NAMES, make_space
 from .zoom import ZOOM_NAMES, Margins, ZoomRule, make_zoom
 
 CONTROLLER_NAMES = ("pseudo-inverse", "qp")
+MAX_SUBSTEPS = 10_000  #: torque-plant sub-steps per control step at most
 MAX_GAIN = 1e12  #: the adaptive depth law's γ1, γ2 at most: beyond, I + γ2 dt WᵀW loses its precision (1e308 overflows)
 
 
@@ -227,8 +228,10 @@ def _plant(cfg: dict, camera: ZoomCamera, f_rate_max: float, robot: Robot | None
         if robot is None:
             raise ConfigError(f"{path}: plant.actuation = \"torque\" needs an arm (plant.type = \"arm\")")
         tau_max = robot.torque_limits(f"{path}: plant.actuation = \"torque\"")
-        if plant["substep_s"] > cfg["run"]["dt"]:
-            raise ConfigError(f"{path}: plant.substep_s = {plant['substep_s']:g} s must not exceed run.dt = {cfg['run']['dt']:g} s")
+        substeps = cfg["run"]["dt"] / plant["substep_s"]
+        if not 1 <= substeps <= MAX_SUBSTEPS:
+            raise ConfigError(f"{path}: plant.substep_s = {plant['substep_s']:g} s must lie in [run.dt / {MAX_SUBSTEPS:,}, "
+                              f"run.dt] = [{cfg['run']['dt'] / MAX_SUBSTEPS:g}, {cfg['run']['dt']:g}] s")
     if robot is None:
         for section in ("goal", "start"):
             if cfg[section]["q"] is not None:
@@ -306,7 +309,10 @@ def load_experiment(name_or_path: str, controller: str | None = None,
     feat = cfg["features"]
     options = {"max_condition": feat["max_condition"], "angle_weight": feat["angle_weight"]} \
         if feat["space"].startswith("three-point") else {}
-    space = make_space(feat["space"], feat["references"], **options)
+    try:
+        space = make_space(feat["space"], feat["references"], **options)
+    except GeometryError as exc:
+        raise ConfigError(f"{path}: features.references: {exc}") from None
     for label, X, f in (("start", X_start, f_start), ("desired", X_goal, f_goal)):
         try:
             p = camera.project(points_in_frame(X, points), f)
@@ -326,7 +332,10 @@ def load_experiment(name_or_path: str, controller: str | None = None,
             f"Give per-point estimates (e.g. initial = \"start\" or a list)")
     est_options = {"gamma1": depth["gamma1"], "gamma2": depth["gamma2"],
                    "depth_range": tuple(depth["depth_range"])} if depth["estimator"] == "adaptive" else {}
-    make_estimator(depth["estimator"], eps0, **est_options)  # validate the options now, not mid-run
+    try:  # validate the options now, not mid-run
+        make_estimator(depth["estimator"], eps0, **est_options)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: [depth]: {exc}") from None
 
     zoom_cfg = cfg["zoom"]
     zoom_options = {k: zoom_cfg[k] for k in ("rho_out", "rho_in")} if zoom_cfg["policy"] == "rule" else {}

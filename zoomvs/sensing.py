@@ -57,9 +57,9 @@ class Sensing:
 def latency_in_frames(latency_s: float, camera_rate: float, where: str) -> int:
     """A latency (s) as a whole number of frames at ``camera_rate``; ConfigError if it is not one."""
     frames = latency_s * camera_rate
-    if latency_s < 0 or abs(frames - round(frames)) > 1e-9 * max(1.0, frames):  # beyond round-off
+    if latency_s < 0 or abs(frames - round(frames)) > 1e-3:  # a thousandth of a frame: 0.0333333 s at 30 Hz is one
         raise ConfigError(f"{where}: sensing.latency_s = {latency_s:g} s is not a whole number of frames at "
-                          f"{camera_rate:g} Hz ({frames:.3g} frames); give a multiple of {1.0 / camera_rate:.6g} s")
+                          f"{camera_rate:g} Hz ({frames:.6g} frames); give a multiple of {1.0 / camera_rate:.6g} s")
     return int(round(frames))
 
 

@@ -54,7 +54,8 @@ class ThreePointSpace(FeatureSpace):
     def __init__(self, references: tuple[int, int, int] = (0, 1, 2), with_angle: bool = False,
                  max_condition: float = 100.0, angle_weight: float = 1.0) -> None:
         if len(set(references)) != 3:
-            raise GeometryError(f"three-point space: the references must be three distinct points (got {references})")
+            raise GeometryError(f"three-point space: the references must be three distinct points (got "
+                                f"{', '.join(str(i + 1) for i in references)})")
         self.references = tuple(int(r) for r in references)
         self.with_angle = with_angle
         self.max_condition = max_condition
