@@ -299,5 +299,5 @@ def test_live_replay_serves_on_loopback_until_sigterm(panda_log):
 
 def test_replay_needs_a_positive_fps(panda_log, tmp_path, capsys):
     assert main(["replay", str(panda_log), "--html", str(tmp_path / "r.html"), "--fps", "0"]) == 2
-    assert "--fps must be a positive number" in capsys.readouterr().err
+    assert "--fps must be a number of frames per second of simulated time in (0, 200] (got 0)" in capsys.readouterr().err
     assert not (tmp_path / "r.html").exists()

@@ -74,9 +74,11 @@ def _make_folder(path: Path) -> None:
 def cmd_run(args: argparse.Namespace) -> int:
     from .config import available_experiments, load_experiment
     from .files import write_text
+    from .live import check_speed
     from .report import comparison_table
 
     out = Path(args.out)
+    check_speed(args.speed)
     if args.experiment in GROUPS and (args.view or args.replay):
         raise ZoomvsError(f"--view and --replay take one experiment, not the group {args.experiment!r}")
     if args.experiment in GROUPS:
@@ -88,6 +90,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(table)
         print(f"\nwrote {path}")
         return 0
+    if args.replay is not None:
+        from .replay import check_page_path
+
+        check_page_path(args.replay, "--replay")  # before the run, not after it
     name = Path(args.experiment).stem
     _run_one(args.experiment, out / name, not args.no_figures, args.quiet, view=args.speed if args.view else None,
              replay=args.replay)
@@ -185,7 +191,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-figures", action="store_true", help="write the log only, no report or figures")
     run.add_argument("--quiet", action="store_true", help="do not print the run summaries")
     run.add_argument("--view", action="store_true", help="show the run live in meshcat (served on 127.0.0.1)")
-    run.add_argument("--speed", type=float, default=1.0, help="live view pace, × real time (0: as fast as possible; default 1)")
+    run.add_argument("--speed", type=float, default=1.0,
+                     help="live view pace, × real time: a finite number ≥ 0 (0: as fast as possible; default 1)")
     run.add_argument("--replay", metavar="FILE", help="also write a standalone replay page (HTML) of the run")
     run.set_defaults(func=cmd_run)
     lst = sub.add_parser("list", help="list the shipped experiments")
@@ -207,7 +214,9 @@ def build_parser() -> argparse.ArgumentParser:
     replay = sub.add_parser("replay", help="replay a run log in meshcat (served on 127.0.0.1), or as one HTML file that opens offline")
     replay.add_argument("log", help="a run log (log.npz written by 'zoomvs run')")
     replay.add_argument("--html", metavar="FILE", help="write the replay to this standalone HTML file")
-    replay.add_argument("--fps", type=float, default=25.0, help="animation frames per second of simulated time (default 25)")
+    replay.add_argument("--fps", type=float, default=25.0,
+                        help="animation frames per second of simulated time, in (0, 200] (default 25); "
+                             "at most 50,000 frames in all")
     replay.set_defaults(func=cmd_replay)
     return parser
 

@@ -2,7 +2,8 @@
 
 :class:`MeshcatServer` starts ``python -m zoomvs.meshcat_server`` in its own process group, reads its
 URLs, and on exit (normal, exception, Ctrl-C, or SIGTERM turned into SystemExit by the CLI) terminates
-the whole group and waits for it, so no server is left behind on its ports.
+the whole group and waits for it, so no server is left behind on its ports. If the command is killed
+outright (SIGKILL), the server ends by itself: it watches its parent (``--parent``).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import time
 
 import numpy as np
 
-from .errors import ZoomvsError
+from .errors import ConfigError, ZoomvsError
 from .geometry import points_in_frame
 
 
@@ -25,14 +26,17 @@ class ViewerError(ZoomvsError):
 
 
 class MeshcatServer:
+    """The server process, started from the calling thread (Linux ends the server with that thread)."""
+
     def __init__(self, timeout: float = 20.0) -> None:
         self.timeout = timeout
         self.process: subprocess.Popen | None = None
         self.zmq_url = self.web_url = ""
 
     def __enter__(self) -> "MeshcatServer":
-        self.process = subprocess.Popen([sys.executable, "-m", "zoomvs.meshcat_server"], stdout=subprocess.PIPE,
-                                        stderr=subprocess.DEVNULL, text=True, start_new_session=True)
+        command = [sys.executable, "-m", "zoomvs.meshcat_server", "--parent", str(os.getpid())]
+        self.process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                                        start_new_session=True)
         line = self.process.stdout.readline()
         try:
             urls = json.loads(line)
@@ -58,6 +62,13 @@ class MeshcatServer:
         self.close()
 
 
+def check_speed(speed: float) -> float:
+    """``speed`` if it is a pace for the live view (a finite number ≥ 0), else :class:`ConfigError`."""
+    if not 0 <= speed < float("inf"):  # also refuses NaN
+        raise ConfigError(f"--speed must be a finite number ≥ 0 (× real time; 0: as fast as possible), got {speed:g}")
+    return speed
+
+
 def raise_on_sigterm() -> None:
     """Make SIGTERM raise SystemExit, so that context managers (the server) clean up."""
     def handler(signum, frame):
@@ -72,9 +83,7 @@ class LiveView:
     points coloured inside/outside the image, the camera trail and the goal camera."""
 
     def __init__(self, scenario, speed: float = 1.0, fps: float = 25.0) -> None:
-        if speed < 0:
-            raise ViewerError(f"--speed must be ≥ 0 (got {speed})")
-        self.scenario, self.speed, self.fps = scenario, speed, fps
+        self.scenario, self.speed, self.fps = scenario, check_speed(speed), fps
         self.every = max(1, int(round(1.0 / (fps * scenario.dt))))
         self.server = MeshcatServer()
         self.trail: list[np.ndarray] = []

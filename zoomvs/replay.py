@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import base64
 import json
+import math
 import re
 import struct
 import zlib
@@ -40,15 +41,18 @@ from meshcat.path import Path as ScenePath
 
 from .camera import ZoomCamera
 from .errors import ConfigError, ZoomvsError
-from .files import atomic_write
+from .files import atomic_write, check_writable
 from .geometry import points_in_frame
-from .runlog import RunLogError, load_run
-from .simulation import RunLog
+from .runlog import load_run
 
 DEFAULT_FPS = 25.0
+#: the highest frame rate: above what screens draw and what most runs log (100 Hz); frames only repeat
+#: log rows beyond the log's own rate
+MAX_FPS = 200.0
+#: the most frames in one replay: 60,000 frames of a Panda took 43 s, 1.1 GB and an 18 MB page
+MAX_FRAMES = 50_000
 VIEWER_JS = Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js"
 GREEN, RED, ORANGE, YELLOW, GREY, DARK = 0x33DD66, 0xFF4444, 0xFFA500, 0xFFE14D, 0xB0B0B0, 0x303030
-META_KEYS = ("camera", "plant", "points_W", "X_goal", "f_goal", "zoom")
 
 
 class ReplayError(ZoomvsError):
@@ -88,11 +92,11 @@ class Recording:
 
 def write_replay(log_path: str | Path, html_path: str | Path, fps: float = DEFAULT_FPS) -> ReplayFile:
     """Read a run log and write its standalone replay page atomically (no partial file on error)."""
-    if not (np.isfinite(fps) and fps > 0):
-        raise ConfigError(f"replay: --fps must be a positive number (got {fps:g})")
+    html_path = check_page_path(html_path)
+    if html_path.exists() and Path(log_path).exists() and html_path.samefile(log_path):
+        raise ReplayError(f"--html {html_path}: that is the run log itself, which the page would replace")
     recording = record(log_path, fps)
     html = replay_html(recording)
-    html_path = Path(html_path)
     try:
         with atomic_write(html_path, "w") as handle:
             handle.write(html)
@@ -101,10 +105,28 @@ def write_replay(log_path: str | Path, html_path: str | Path, fps: float = DEFAU
     return ReplayFile(html_path, html_path.stat().st_size, len(recording.t), fps)
 
 
+def check_page_path(path: str | Path, option: str = "--html") -> Path:
+    """``path`` if a replay page can be written there (nothing is created), else :class:`ReplayError`
+    naming ``option``, the path and why."""
+    try:
+        check_writable(path)
+    except OSError as exc:
+        raise ReplayError(f"{option} {path}: cannot write the replay page there ({exc.filename}: {exc.strerror})") from None
+    return Path(path)
+
+
+def check_fps(fps: float) -> float:
+    """``fps`` if it is a frame rate in (0, MAX_FPS], else :class:`ConfigError`."""
+    if not 0 < fps <= MAX_FPS:  # also refuses NaN
+        raise ConfigError(f"replay: --fps must be a number of frames per second of simulated time in "
+                          f"(0, {MAX_FPS:g}] (got {fps:g})")
+    return fps
+
+
 def record(log_path: str | Path, fps: float) -> Recording:
     """Load and check a run log, and subsample it to ``fps`` frames per second of simulated time."""
+    check_fps(fps)
     log, p_star, meta = load_run(log_path)
-    _check_log(log, p_star, meta, Path(log_path))
     index = frame_indices(log.t, fps)
     camera = ZoomCamera(**{**meta["camera"], "f_range": tuple(meta["camera"]["f_range"])})
     links, link_poses = [], np.zeros((len(index), 0, 4, 4))
@@ -117,27 +139,17 @@ def record(log_path: str | Path, fps: float) -> Recording:
 
 
 def frame_indices(t: np.ndarray, fps: float) -> np.ndarray:
-    """Log rows nearest to the times t₀, t₀ + 1/fps, …, always with the first and the last row."""
+    """Log rows nearest to the times t₀, t₀ + 1/fps, …, always with the first and the last row; at most
+    MAX_FRAMES of them, else :class:`ReplayError` (before any allocation)."""
+    duration = float(t[-1] - t[0])
+    if duration * fps >= MAX_FRAMES:
+        raise ReplayError(f"replay: {duration:g} s at {fps:g} fps is {math.floor(duration * fps) + 1:,} frames, "
+                          f"more than {MAX_FRAMES:,}; lower --fps to {0.99 * MAX_FRAMES / duration:.3g} or less")
     wanted = np.arange(t[0], t[-1], 1.0 / fps)
     index = np.clip(np.searchsorted(t, wanted), 0, len(t) - 1)
     closer_before = (index > 0) & (np.abs(t[np.maximum(index - 1, 0)] - wanted) <= np.abs(t[index] - wanted))
     index = np.where(closer_before, index - 1, index)
     return np.unique(np.append(index, len(t) - 1))
-
-
-def _check_log(log: RunLog, p_star: np.ndarray, meta: dict[str, Any], path: Path) -> None:
-    """Raise :class:`RunLogError` if the log lacks what a replay draws or its arrays disagree."""
-    missing = [key for key in META_KEYS if key not in meta]
-    if missing:
-        raise RunLogError(f"{path}: run log metadata lacks {', '.join(missing)}")
-    k, n = len(log.t), len(meta["points_W"])
-    shapes = {"X_WC": (log.X_WC.shape, (k, 4, 4)), "f": (log.f.shape, (k,)), "p": (log.p.shape, (k, n, 2)),
-              "q": (log.q.shape[:1], (k,)), "p_star": (np.shape(p_star), (n, 2))}
-    bad = [f"{name} has shape {got}, expected {want}" for name, (got, want) in shapes.items() if tuple(got) != want]
-    if k == 0 or bad:
-        raise RunLogError(f"{path}: inconsistent run log ({'; '.join(bad) or 'no steps'})")
-    if meta["plant"].get("type") == "arm" and log.q.shape[1] == 0:
-        raise RunLogError(f"{path}: an arm run log without joint positions")
 
 
 # --- the page -------------------------------------------------------------------------------------------
