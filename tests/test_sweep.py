@@ -94,10 +94,26 @@ def test_bad_sweeps_are_refused_with_one_message(tmp_path, capsys):
 def test_a_store_of_another_definition_is_not_mixed(tmp_path, capsys):
     path = _sweep_file(tmp_path, count=1)
     assert main(["sweep", str(path), "--workers", "1", "--quiet", "--out", str(tmp_path / "o")]) == 0
+    store = tmp_path / "o" / "small" / "results.jsonl"
+    assert main(["sweep", str(path), "--workers", "1", "--quiet", "--starts", "2", "--out", str(tmp_path / "o")]) == 2
+    assert (f"{store} was written by a different definition of sweep 'small' (another number of starts, --starts); "
+            f"refusing to mix results") in capsys.readouterr().err
     path.write_text(path.read_text().replace("seed = 2", "seed = 3"))
     assert main(["sweep", str(path), "--workers", "1", "--quiet", "--out", str(tmp_path / "o")]) == 2
-    assert "was written by a different definition of sweep 'small'; refusing to mix results" in capsys.readouterr().err
+    assert f"{store} was written with another version of {path}; refusing to mix results" in capsys.readouterr().err
     assert {"runs.csv", "summary.md", "sweep.png", "results.jsonl"} <= {p.name for p in (tmp_path / "o" / "small").iterdir()}
+
+
+def test_a_row_cut_by_a_crash_is_run_again_on_a_line_of_its_own(tmp_path):
+    sweep = load_sweep(_sweep_file(tmp_path, count=2))
+    rows = run_sweep(sweep, InlineExecutor(), tmp_path / "o", progress=False)
+    store = tmp_path / "o" / "results.jsonl"
+    data = store.read_bytes()
+    store.write_bytes(data[:-20])  # the last row cut part-way, without its newline
+    assert _table(run_sweep(sweep, InlineExecutor(), tmp_path / "o", progress=False)) == _table(rows)
+    cut, lines = data.split(b"\n")[-2], store.read_bytes().split(b"\n")
+    again = json.loads(lines[-2])
+    assert lines[-3] == cut[:-19] and (again["variant"], again["start"]) == (json.loads(cut)["variant"], json.loads(cut)["start"])
 
 
 def test_an_unreachable_scheduler_fails_fast(tmp_path, capsys):

@@ -13,6 +13,7 @@ Success is defined once, by :data:`SUCCESS`, here and in the report.
 from __future__ import annotations
 
 import hashlib
+import importlib.metadata
 import itertools
 import json
 import math
@@ -26,11 +27,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
-
+from . import catalog
 from .config import SCHEMA as EXPERIMENT_SCHEMA
 from .errors import ConfigError, ZoomvsError
 from .schema import REQUIRED, integer, string, validate, vector
@@ -55,7 +52,7 @@ NUMERIC_FACTORS = {"pixel_noise": ("sensing", "pixel_noise_px"), "quantization":
 SCHEMA = {
     "": {"description": (string, ""), "base": (string, REQUIRED)},
     "factors": {name: (lambda value, where: value, None) for name in [*FACTORS, *NUMERIC_FACTORS]},
-    "starts": {"count": (integer(), REQUIRED), "seed": (integer(), 0), "rotvec_min": (vector(3), REQUIRED),
+    "starts": {"count": (integer(), REQUIRED), "seed": (integer(non_negative=True), 0), "rotvec_min": (vector(3), REQUIRED),
                "rotvec_max": (vector(3), REQUIRED), "position_min": (vector(3), REQUIRED),
                "position_max": (vector(3), REQUIRED), "f_mm": (vector(2, positive=True), REQUIRED)},
     #: any key of an experiment's [run] (time step, time limit, tolerances), applied to every run
@@ -71,6 +68,7 @@ COLUMNS = ("variant", "start", "seed", "success", "outcome", "message", "err_tra
            "steady_translation_mm", "steady_rotation_rad",
            "time_s", "min_delta_px", "time_outside_image_s", "time_lost_s", "time_outside_margin_s", "joint_limit_steps",
            "final_f_mm", "slack_time_s", "solver_failures", "wall_s", "same_run_as")
+MAX_STARTS = 100_000  #: starts per variant at most (a larger count would only exhaust the memory while drawing them)
 
 
 @dataclass(frozen=True)
@@ -81,7 +79,9 @@ class Sweep:
     factors: dict[str, list]
     starts: list[dict[str, Any]]  #: one dict of start overrides per start id
     run: dict[str, Any]  #: [run] keys overriding the base experiment's
-    digest: str  #: hash of the definition: a results store belongs to one definition
+    digest: str  #: hash of the definition, its files and the zoomvs version: a results store belongs to one
+    version: str  #: of zoomvs
+    files: tuple[tuple[str, str], ...]  #: (name, content hash) of the sweep file and each file of its base experiment
 
     @property
     def variants(self) -> list[dict[str, Any]]:
@@ -93,49 +93,103 @@ class Sweep:
 
 
 def variant_name(variant: dict[str, Any]) -> str:
-    return ",".join(f"{k}={json.dumps(v) if isinstance(v, bool) else v}" for k, v in variant.items())
+    return ",".join(f"{k}={_spelled(v)}" for k, v in variant.items())
+
+
+def _spelled(value: Any) -> str:
+    """A factor value as a TOML file spells it (true, not True)."""
+    return json.dumps(value) if isinstance(value, bool) else str(value)
 
 
 def load_sweep(path: str | Path, count: int | None = None) -> Sweep:
-    """Read and validate a sweep file; ``count`` overrides the number of starts."""
-    from .catalog import locate
-
-    path = locate(str(path), "zoomvs.experiments", "sweep", sub="sweeps")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    """Read and validate a sweep file and its base experiment; ``count`` overrides the number of starts.
+    Every bad input is a ConfigError naming the file and the key."""
+    path = catalog.locate(str(path), "zoomvs.experiments", "sweep", sub="sweeps")
+    data = catalog.read_toml(path)
     cfg = validate(data, path, SCHEMA)
-    factors = {}
-    for name, values in data.get("factors", {}).items():
+    factors = _factors(data.get("factors", {}), path)
+    starts = _starts(cfg["starts"], count, path)
+    run = dict(data.get("run", {}))
+    base = cfg[""]["base"]
+    paths = [path, *_base_files(base, run, cfg["starts"]["f_mm"], path)]
+    files = tuple((_label(f), hashlib.sha256(f.read_bytes()).hexdigest()[:16]) for f in paths)
+    version = _version()
+    definition = json.dumps({"base": base, "factors": factors, "starts": starts, "run": run, "version": version,
+                             "files": [digest for _, digest in files]}, sort_keys=True)
+    return Sweep(path.stem, path, base, factors, starts, run, hashlib.sha256(definition.encode()).hexdigest()[:16],
+                 version, files)
+
+
+def _factors(given: dict[str, Any], path: Path) -> dict[str, list]:
+    """The [factors] lists, every value checked: one of a named factor's values, or a valid number."""
+    for name, values in given.items():
         if not isinstance(values, list) or not values:
             raise ConfigError(f"{path}: factors.{name} must be a non-empty list of values")
-        for value in values:
+        for i, value in enumerate(values):
             if name in NUMERIC_FACTORS:
                 section, key = NUMERIC_FACTORS[name]
                 EXPERIMENT_SCHEMA[section][key][0](value, f"{path}: factors.{name}: value")
-            elif value not in FACTORS[name]:
+            elif not any(type(value) is type(known) and value == known for known in FACTORS[name]):
                 raise ConfigError(f"{path}: factors.{name}: value {value!r} does not exist; allowed: "
-                                  f"{', '.join(map(str, FACTORS[name]))}")
-        factors[name] = values
-    if not factors:
+                                  f"{', '.join(map(_spelled, FACTORS[name]))}")
+            if value in values[:i]:
+                raise ConfigError(f"{path}: factors.{name}: value {_spelled(value)} is given twice")
+    if not given:
         raise ConfigError(f"{path}: [factors] is empty; give at least one factor ({', '.join([*FACTORS, *NUMERIC_FACTORS])})")
-    st = cfg["starts"]
-    n = count if count is not None else st["count"]
-    if n < 1:
-        raise ConfigError(f"{path}: starts.count must be at least 1 (got {n})")
+    return dict(given)
+
+
+def _starts(st: dict[str, Any], count: int | None, path: Path) -> list[dict[str, Any]]:
+    """The seeded start draws (relative pose and initial focal length), ``count`` of them or starts.count."""
+    n, key = (st["count"], f"{path}: starts.count") if count is None else (count, "--starts")
+    if not 1 <= n <= MAX_STARTS:
+        raise ConfigError(f"{key} must be from 1 to {MAX_STARTS} (got {n})")
     for low, high in (("rotvec_min", "rotvec_max"), ("position_min", "position_max")):
         if np.any(st[low] > st[high]):
             raise ConfigError(f"{path}: the start distribution cannot be sampled: starts.{low} > starts.{high} ({st[low].tolist()} > {st[high].tolist()})")
+        if not all(math.isfinite(b - a) for a, b in zip(st[low].tolist(), st[high].tolist())):
+            raise ConfigError(f"{path}: the start distribution cannot be sampled: starts.{high} - starts.{low} overflows")
     if st["f_mm"][0] > st["f_mm"][1]:
         raise ConfigError(f"{path}: the start distribution cannot be sampled: starts.f_mm min > max ({st['f_mm'].tolist()})")
     rng = np.random.default_rng(st["seed"])
-    starts = [{"start": {"rotvec": rng.uniform(st["rotvec_min"], st["rotvec_max"]).round(9).tolist(),
-                         "goal_position_in_camera": rng.uniform(st["position_min"], st["position_max"]).round(9).tolist(),
-                         "f_mm": float(np.round(rng.uniform(*st["f_mm"]), 6)), "q": None}} for _ in range(n)]
-    run = dict(data.get("run", {}))
-    definition = json.dumps({"base": cfg[""]["base"], "factors": factors, "starts": starts, "run": run}, sort_keys=True)
-    return Sweep(path.stem, path, cfg[""]["base"], factors, starts, run, hashlib.sha256(definition.encode()).hexdigest()[:16])
+    return [{"start": {"rotvec": rng.uniform(st["rotvec_min"], st["rotvec_max"]).round(9).tolist(),
+                       "goal_position_in_camera": rng.uniform(st["position_min"], st["position_max"]).round(9).tolist(),
+                       "f_mm": float(np.round(rng.uniform(*st["f_mm"]), 6)), "q": None}} for _ in range(n)]
+
+
+def _base_files(base: str, run: dict[str, Any], f_mm: np.ndarray, path: Path) -> list[Path]:
+    """The files that define the base experiment, once it is known to load under the sweep's [run] keys and
+    its lens to cover the starts' focal lengths."""
+    from .config import definition_files, load_experiment
+
+    try:
+        files = definition_files(base)
+        camera = load_experiment(base, overrides={"run": run}).scenario.camera
+    except ZoomvsError as exc:
+        raise ConfigError(f"{path}: base = {base!r}: {exc}") from None
+    lo, hi = camera.f_range
+    if not (lo <= f_mm[0] * 1e-3 and f_mm[1] * 1e-3 <= hi):
+        raise ConfigError(f"{path}: starts.f_mm = {f_mm.tolist()} mm is outside the lens range of the base experiment "
+                          f"{base} ([{lo * 1e3:g}, {hi * 1e3:g}] mm)")
+    return files
+
+
+def _label(path: Path) -> str:
+    """A file as a store's header and its messages name it: a shipped one relative to its folder's parent
+    (experiments/paper-sim2.toml, robots/panda.toml: the same on every machine), any other as given."""
+    for package in ("zoomvs.experiments", "zoomvs.robots"):
+        folder = catalog.folder(package).resolve()
+        if path.resolve().is_relative_to(folder):
+            return str(Path(folder.name) / path.resolve().relative_to(folder))
+    return str(path)
+
+
+def _version() -> str:
+    """The installed zoomvs version (a store written by another version is not resumed)."""
+    try:
+        return importlib.metadata.version("zoomvs")
+    except importlib.metadata.PackageNotFoundError:  # run from a source tree that is not installed
+        return "unknown"
 
 
 def overrides_of(variant: dict[str, Any], run: dict[str, Any]) -> dict[str, dict[str, Any]]:
@@ -154,18 +208,17 @@ def overrides_of(variant: dict[str, Any], run: dict[str, Any]) -> dict[str, dict
 def same_runs(sweep: Sweep) -> dict[str, str]:
     """variant -> the first variant that builds the same controller and settings (itself if none): such
     variants give the same runs, so each is run once (the pseudo-inverse law reads neither ``visibility``
-    nor ``zoom_reference``, for example)."""
+    nor ``zoom_reference``, for example). A variant that does not build is a ConfigError naming it."""
     from .config import load_experiment
 
     first: dict[str, str] = {}
-    alias = {}
+    alias: dict[str, str] = {}
     for variant in sweep.variants:
         name = variant_name(variant)
         try:  # the base experiment's own start: the controller and the settings do not depend on it
             scenario = load_experiment(sweep.base, overrides=overrides_of(variant, sweep.run)).scenario
-        except ZoomvsError:  # its runs will record the error
-            alias[name] = name
-            continue
+        except ZoomvsError as exc:
+            raise ConfigError(f"{sweep.path}: variant {name}: {exc}") from None
         settings = {k: v for k, v in scenario.settings.items() if k not in ("controller", "start")}
         alias[name] = first.setdefault(repr((scenario.controller, settings)), name)
     return alias
@@ -222,38 +275,73 @@ def dask_executor(address: str, timeout: float = 5.0) -> Executor:
         raise ConfigError("--scheduler needs dask.distributed: pip install 'zoomvs[sweep]'") from None
     try:
         client = Client(address, timeout=f"{timeout}s")
+    except (ValueError, TypeError) as exc:  # Dask's words for an address it cannot parse or a scheme it cannot use
+        raise ConfigError(f"--scheduler {address}: not a usable Dask scheduler address ({' '.join(str(exc).split())}); "
+                          f"give one as tcp://HOST:PORT") from None
     except (OSError, TimeoutError) as exc:
         raise ConfigError(f"cannot reach the Dask scheduler at {address} ({type(exc).__name__}: {exc})") from None
     return client.get_executor()
 
 
 class ResultStore:
-    """``results.jsonl``: a header line naming the sweep and its definition hash, then one row a line."""
+    """``results.jsonl``: a header line (the sweep and its fingerprint: the definition's digest, the zoomvs
+    version and the content hash of each file of the definition), then one row a line."""
 
     def __init__(self, path: Path, sweep: Sweep) -> None:
         self.path = path
         self.rows: dict[tuple[str, int], dict[str, Any]] = {}
-        if path.exists():
-            lines = path.read_bytes().split(b"\n")
+        data = self._read()
+        if not data:  # a new store (or one whose creation was cut before its header)
+            self._create(sweep)
+            return
+        lines = data.split(b"\n")
+        self._check(lines[0], sweep)
+        for line in lines[1:]:
             try:
-                header = json.loads(lines[0])
-            except (json.JSONDecodeError, IndexError):
-                raise ConfigError(f"{path} is not a zoomvs sweep results store; remove it or choose another --out") from None
-            if header.get("digest") != sweep.digest:
-                raise ConfigError(f"{path} was written by a different definition of sweep {header.get('sweep')!r}; "
-                                  f"refusing to mix results: delete {path} (or use --out DIR) to start fresh")
-            for line in lines[1:]:
-                try:
-                    row = json.loads(line)
-                except json.JSONDecodeError:
-                    continue  # a line cut by a crash: that run is simply done again
+                row = json.loads(line)
+            except ValueError:
+                continue  # a line cut by a crash: that run is simply done again
+            if isinstance(row, dict) and {"variant", "start"} <= row.keys():
                 self.rows[(row["variant"], row["start"])] = row
-        else:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            self._append({"sweep": sweep.name, "digest": sweep.digest})
+        if not data.endswith(b"\n"):  # a row cut by a crash: the next row goes on a line of its own
+            self._write(b"\n")
+
+    def _read(self) -> bytes:
+        try:
+            return self.path.read_bytes() if self.path.exists() else b""
+        except OSError as exc:
+            raise ConfigError(f"{self.path} cannot be read ({exc.strerror}); remove it or choose another --out") from None
+
+    def _create(self, sweep: Sweep) -> None:
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ConfigError(f"cannot create the output folder {self.path.parent}: {exc.strerror}; "
+                              f"choose another --out") from None
+        try:
+            self._append({"sweep": sweep.name, "digest": sweep.digest, "version": sweep.version,
+                          "files": [list(f) for f in sweep.files]})
+        except OSError as exc:
+            raise ConfigError(f"cannot write {self.path}: {exc.strerror}; choose another --out") from None
+
+    def _check(self, line: bytes, sweep: Sweep) -> None:
+        """Refuse a store written by another definition, naming what differs."""
+        try:
+            header = json.loads(line)
+        except ValueError:
+            header = None
+        if not (isinstance(header, dict) and "digest" in header):
+            raise ConfigError(f"{self.path} is not a zoomvs sweep results store; remove it or choose another --out")
+        difference = _difference(header, sweep)
+        if difference:
+            raise ConfigError(f"{self.path} {difference}; refusing to mix results: delete {self.path} (or use "
+                              f"--out DIR) to start fresh")
 
     def _append(self, record: dict[str, Any]) -> None:
-        data = (json.dumps(record, sort_keys=True) + "\n").encode()
+        self._write((json.dumps(record, sort_keys=True) + "\n").encode())
+
+    def _write(self, data: bytes) -> None:
+        """One O_APPEND write, then fsync: a row is whole or cut at the end, never interleaved."""
         fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
         try:
             os.write(fd, data)
@@ -266,12 +354,27 @@ class ResultStore:
         self.rows[(row["variant"], row["start"])] = row
 
 
+def _difference(header: dict[str, Any], sweep: Sweep) -> str | None:
+    """What differs between the definition that wrote a store (its header) and the sweep's: the zoomvs
+    version, the first file whose content changed, or else the starts (another --starts); None if nothing."""
+    if "version" not in header or not isinstance(header.get("files"), list):
+        return "was written by an older zoomvs, which did not record the files of its definition"
+    if header["version"] != sweep.version:
+        return f"was written by zoomvs {header['version']} (this is zoomvs {sweep.version})"
+    for (name, digest), recorded in zip(sweep.files, header["files"]):
+        if not (isinstance(recorded, list) and recorded[1:] == [digest]):
+            return f"was written with another version of {name}"
+    if header["digest"] == sweep.digest:
+        return None
+    return f"was written by a different definition of sweep {header.get('sweep')!r} (another number of starts, --starts)"
+
+
 def run_sweep(sweep: Sweep, executor: Executor, out_dir: Path, progress: bool = True,
               in_flight: int = 4 * (os.cpu_count() or 1)) -> list[dict[str, Any]]:
     """Run every (variant, start) not yet in the store, at most ``in_flight`` submitted at a time, storing
     each row as soon as its run finishes; return all rows, sorted."""
+    alias = same_runs(sweep)  # before the store: a variant that does not build leaves no file behind
     store = ResultStore(out_dir / "results.jsonl", sweep)
-    alias = same_runs(sweep)
     copies: dict[str, list[str]] = {}
     for name, first in alias.items():
         if name != first:
@@ -328,6 +431,12 @@ def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
+def _finite(rows: list[dict[str, Any]], key: str) -> np.ndarray:
+    """The finite values of one column (a run that raised has None, one that lost its target may have NaN)."""
+    values = np.array([r[key] for r in rows if r[key] is not None], dtype=float)
+    return values[np.isfinite(values)]
+
+
 def summary_table(rows: Iterable[dict[str, Any]]) -> str:
     """Markdown: one line per variant."""
     by_variant: dict[str, list[dict[str, Any]]] = {}
@@ -338,8 +447,7 @@ def summary_table(rows: Iterable[dict[str, Any]]) -> str:
     for name, group in by_variant.items():
         n, ok = len(group), sum(r["success"] for r in group)
         lo, hi = wilson(ok, n)
-        err = np.array([r["err_translation_mm"] for r in group if r["err_translation_mm"] is not None])
-        steady = np.array([r["steady_translation_mm"] for r in group if r["steady_translation_mm"] is not None])
+        err, steady = _finite(group, "err_translation_mm"), _finite(group, "steady_translation_mm")
         conv = np.array([r["time_s"] for r in group if r["outcome"] == "converged"])
         lost = sum(1 for r in group if (r["time_lost_s"] or 0) > 0)
         joints = sum(1 for r in group if (r["joint_limit_steps"] or 0) > 0)
@@ -371,11 +479,10 @@ def plot_sweep(rows: list[dict[str, Any]], path: Path) -> Path:
     axes[0, 0].set_yticks(range(len(variants)), variants, fontsize=7)
     axes[0, 0].set_xlabel("success rate (95 % Wilson interval)")
     for v, g in groups.items():
-        err = np.sort([r["err_translation_mm"] for r in g if r["err_translation_mm"] is not None])
+        err = np.sort(_finite(g, "err_translation_mm"))
         if len(err):
             axes[0, 1].step(err, np.arange(1, len(err) + 1) / len(g), where="post", label=v)
-        delta = [r["min_delta_px"] for r in g if r["min_delta_px"] is not None]
-        axes[1, 0].hist(delta, bins=20, histtype="step", label=v)
+        axes[1, 0].hist(_finite(g, "min_delta_px"), bins=20, histtype="step", label=v)
     axes[0, 1].set_xscale("log")
     axes[0, 1].set_xlabel("final translation error, largest axis (mm)")
     axes[0, 1].set_ylabel("fraction of runs")
