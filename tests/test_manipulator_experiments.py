@@ -6,6 +6,8 @@ import pytest
 
 from zoomvs.cli import main
 from zoomvs.config import available_experiments, load_experiment
+from zoomvs.metrics import summarize
+from zoomvs.simulation import simulate
 
 from conftest import run_experiment
 
@@ -17,7 +19,7 @@ QP_EXPERIMENTS = [n for n in ARM_EXPERIMENTS if (sc := load_experiment(n).scenar
 
 def test_there_are_panda_and_ur5_experiments():
     assert {"panda-qp", "panda-qp-margin", "panda-qp-outside", "panda-qp-lens-limit", "panda-qp-joint-limit",
-            "panda-qp-null-drift", "ur5-qp", "ur5-qp-outside", "ur5-qp-joint-limit"} <= set(ARM_EXPERIMENTS)
+            "panda-qp-wrist-limit", "ur5-qp", "ur5-qp-outside", "ur5-qp-joint-limit"} <= set(ARM_EXPERIMENTS)
 
 
 @pytest.mark.parametrize("name", QP_EXPERIMENTS)
@@ -27,7 +29,7 @@ def test_qp_converges_keeps_the_margin_and_the_joint_limits(name):
     assert run.outcome == "converged", run.message
     final = summary["final"]
     assert max(final["err_x_mm"], final["err_y_mm"], final["err_z_mm"]) < 0.1 and final["rotation_rad"] < 1e-4
-    delta_min = run.scenario.zoom.delta_min
+    delta_min = run.scenario.zoom.margins.delta_min
     recovered = int(np.argmax(run.log.delta >= delta_min))
     assert run.log.delta[recovered] >= delta_min
     assert np.all(run.log.delta[recovered:] >= delta_min), "a point re-entered the δ margin"
@@ -49,11 +51,28 @@ def test_pseudo_inverse_loses_points_where_the_qp_keeps_them():
 
 
 def test_pseudo_inverse_leaves_a_joint_limit_where_the_qp_does_not():
-    _, pinv_summary = run_experiment("panda-qp-null-drift", controller="pseudo-inverse")
-    _, qp_summary = run_experiment("panda-qp-null-drift")
-    assert pinv_summary["joints"]["steps_outside_limits"] > 0 and pinv_summary["joints"]["min_margin_rad"] < -0.5
-    assert pinv_summary["joints"]["max_speed_ratio"] > 1.0
-    assert qp_summary["joints"]["steps_outside_limits"] == 0
+    """The camera turns 0.6 rad back about its optical axis, the axis of panda_joint7, which starts 0.1 rad
+    from its limit: the minimum-norm command gives most of the turn to panda_joint7 (about 85 %), so the
+    pseudo-inverse law ends 0.41 rad past the limit (a consequence of the scenario, the same from any start
+    within round-off: tests/test_robust_outcomes.py); the QP holds it on its bound and still converges."""
+    pinv, pinv_summary = run_experiment("panda-qp-wrist-limit", controller="pseudo-inverse")
+    qp, qp_summary = run_experiment("panda-qp-wrist-limit")
+    robot = pinv.scenario.robot
+    joints = pinv_summary["joints"]
+    assert joints["closest_joint"] == "panda_joint7" and joints["min_margin_rad"] < -0.3
+    assert pinv.log.q[-1, 6] < robot.q_min[6] - 0.3  # it ends there: the goal pose with the wrist past its limit
+    assert pinv.outcome == "converged"  # the simulated arm is not stopped by its limits
+    assert qp.outcome == "converged" and qp_summary["joints"]["steps_outside_limits"] == 0
+    assert (qp.log.limits_active > 0).sum() >= 1000  # on its bound for ≥ 10 s
+    assert np.isclose(qp.log.q[-1, 6], robot.q_min[6], atol=1e-6)
+
+
+def test_without_its_joint_bounds_the_qp_leaves_the_limit_like_the_pseudo_inverse_law():
+    _, pinv_summary = run_experiment("panda-qp-wrist-limit", controller="pseudo-inverse")
+    unbounded = load_experiment("panda-qp-wrist-limit", overrides={"controller": {"joint_limits": False}}).scenario
+    assert unbounded.controller.joint_limits is None
+    summary = summarize(simulate(unbounded))
+    assert summary["joints"]["min_margin_rad"] == pytest.approx(pinv_summary["joints"]["min_margin_rad"], abs=1e-3)
 
 
 @pytest.mark.parametrize("name", ["panda-qp-joint-limit", "ur5-qp-joint-limit"])
@@ -87,8 +106,5 @@ def test_constraint_families_switch_off_by_configuration(tmp_path):
     assert controller.visibility is None and controller.joint_limits is None
     assert [type(t).__name__ for t in controller.tasks] == ["FeatureTask", "DampingTask", "ZoomTask"]
     assert controller.tasks[1].mu_null == 0.0 and controller.tasks[2].weight == 0.0
-    from zoomvs.metrics import summarize
-    from zoomvs.simulation import simulate
-
     summary = summarize(simulate(experiment.scenario))
     assert summary["time_outside_image_s"] > 1.0 and summary["slack_max"] == 0.0
