@@ -37,7 +37,7 @@ PARENT = 'extends = "paper-sim2"\n[zoom]\nrho_out = 0.5\n'  #: p.toml
 BASE = 'extends = "p.toml"\n[controller]\ngain = 0.3\n'  #: b.toml, a base experiment on p.toml
 
 
-def _sweep(old: str = "", new: str = "") -> str:
+def _sweep(old: str, new: str) -> str:
     """The sweep file with ``old`` replaced by ``new``."""
     assert old in SWEEP
     return SWEEP.replace(old, new)
