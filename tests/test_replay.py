@@ -15,7 +15,9 @@ import os
 import re
 import select
 import shutil
+import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -23,8 +25,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from zoomvs import files
 from zoomvs.cli import main
 from zoomvs.replay import frame_indices
+from zoomvs.runlog import load_run
 
 SHORT_PANDA = 'extends = "panda-qp"\ncompare = []\n[run]\nt_max = 6.0\n'
 WIDTH, HEIGHT = 1280, 800
@@ -301,3 +305,82 @@ def test_replay_needs_a_positive_fps(panda_log, tmp_path, capsys):
     assert main(["replay", str(panda_log), "--html", str(tmp_path / "r.html"), "--fps", "0"]) == 2
     assert "--fps must be a number of frames per second of simulated time in (0, 200] (got 0)" in capsys.readouterr().err
     assert not (tmp_path / "r.html").exists()
+
+
+# --- killed writers leave nothing -----------------------------------------------------------------------
+
+#: writes 64 MiB through atomic_write, slowly; says when a few MiB are written; argv: target, kind
+SLOW_WRITER = """
+import os, sys, time
+from zoomvs.files import atomic_write
+if sys.argv[2] == "named":
+    del os.O_TMPFILE  # as on a file system or an OS without it
+with atomic_write(sys.argv[1]) as handle:
+    for i in range(1024):
+        handle.write(os.urandom(1 << 16))
+        if i == 64:
+            handle.flush()
+            print("writing", flush=True)
+        time.sleep(0.005)
+"""
+
+
+def _temporaries(folder: Path) -> list[str]:
+    return sorted(path.name for path in folder.glob(".*.tmp"))
+
+
+@pytest.mark.parametrize("kind", ["anonymous", "named"])
+def test_sigkill_in_the_middle_of_an_atomic_write(tmp_path, kind):
+    """The target keeps its previous complete version; an anonymous (O_TMPFILE) temporary vanishes with
+    its writer, a named one (the fallback) is removed by the next write of the same target."""
+    if kind == "anonymous" and files._open_anonymous(tmp_path) is None:
+        pytest.skip("no O_TMPFILE on this file system")
+    target = tmp_path / "big.bin"
+    target.write_bytes(b"previous complete version")
+    writer = subprocess.Popen([sys.executable, "-c", SLOW_WRITER, str(target), kind], stdout=subprocess.PIPE, text=True)
+    assert writer.stdout.readline() == "writing\n"
+    named = _temporaries(tmp_path)
+    writer.kill()
+    writer.wait()
+    assert target.read_bytes() == b"previous complete version"
+    if kind == "anonymous":
+        assert named == [] and _temporaries(tmp_path) == []
+    else:
+        assert len(named) == 1 and named[0].startswith(f".big.bin.{writer.pid}@")
+        assert (tmp_path / named[0]).stat().st_size > 4 << 20
+        files.write_text(target, "next version")
+        assert _temporaries(tmp_path) == [] and target.read_text() == "next version"
+
+
+def test_sigterm_while_run_writes_the_replay_page_leaves_no_temporary(tmp_path):
+    """SIGTERM lands while ``zoomvs run --replay`` has the page open for writing (seen in /proc)."""
+    if files._open_anonymous(tmp_path) is None:
+        pytest.skip("no O_TMPFILE on this file system: a named temporary stays until the next write")
+    experiment = tmp_path / "short-panda.toml"
+    experiment.write_text(SHORT_PANDA)
+    pages = tmp_path / "pages"
+    pages.mkdir()
+    process = subprocess.Popen([sys.executable, "-m", "zoomvs", "run", str(experiment), "--no-figures", "--quiet",
+                                "--out", str(tmp_path / "out"), "--replay", str(pages / "page.html")])
+    log = tmp_path / "out" / "short-panda" / "log.npz"
+    while process.poll() is None and not (log.exists() and _writes_in(process.pid, pages)):
+        time.sleep(0.0005)
+    process.send_signal(signal.SIGTERM)
+    assert process.wait(timeout=60) == -signal.SIGTERM, "the run ended before the page was being written"
+    assert list(pages.iterdir()) == []
+    load_run(log)  # written whole before the page
+
+
+def _writes_in(pid: int, folder: Path) -> bool:
+    """Whether process ``pid`` has a file of ``folder`` open (an anonymous one reads 'folder/#inode (deleted)')."""
+    try:
+        descriptors = os.listdir(f"/proc/{pid}/fd")
+    except FileNotFoundError:
+        return False
+    for fd in descriptors:
+        try:
+            if os.readlink(f"/proc/{pid}/fd/{fd}").startswith(f"{folder}/"):
+                return True
+        except FileNotFoundError:
+            continue
+    return False

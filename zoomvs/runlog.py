@@ -131,6 +131,8 @@ def _header(path: Path, archive: zipfile.ZipFile, name: str) -> tuple[tuple[int,
         except (KeyError, ValueError):  # not quoting numpy, whose message suggests allow_pickle
             raise RunLogError(f"{path}: {member} is not a readable .npy array (damaged header)") from None
         data_size = info.file_size - handle.tell()
+    if dtype.hasobject:
+        raise RunLogError(f"{path}: {member} holds pickled Python objects; a run log holds numbers only")
     declared = math.prod(shape) * dtype.itemsize
     if declared != data_size:
         raise RunLogError(f"{path}: {member} declares shape {shape} of {dtype} ({_bytes(declared)}) "
