@@ -132,25 +132,32 @@ def experiment_path(name_or_path: str) -> Path:
     return catalog.locate(name_or_path, "zoomvs.experiments", "experiment")
 
 
-def _read(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, Any]:
-    """Raw TOML of ``path`` with its ``extends`` chain merged (the child's keys win)."""
-    if path.resolve() in chain:
-        raise ConfigError(f"{path}: 'extends' makes a cycle ({' -> '.join(p.name for p in chain + (path,))})")
-    data = catalog.read_toml(path)
-    parent_name = data.pop("extends", None)
-    if parent_name is None:
-        return data
-    if not isinstance(parent_name, str):
-        raise ConfigError(f"{path}: 'extends' must be an experiment name or a file path")
-    candidate = path.parent / parent_name
-    parent_path = candidate if candidate.suffix == ".toml" and candidate.is_file() else experiment_path(parent_name)
-    merged = _read(parent_path, chain + (path.resolve(),))
-    merged.pop("description", None)
-    for key, value in data.items():
-        if isinstance(value, dict) and isinstance(merged.get(key), dict):
-            merged[key] = {**merged[key], **value}
-        else:
-            merged[key] = value
+def _chain(path: Path) -> list[tuple[Path, dict[str, Any]]]:
+    """``path`` and the files it ``extends``, child first, each with its TOML data (``extends`` removed).
+    A parent is a file beside its child, else a shipped experiment or a path."""
+    chain: list[tuple[Path, dict[str, Any]]] = []
+    while True:
+        if path.resolve() in [p.resolve() for p, _ in chain]:
+            raise ConfigError(f"{path}: 'extends' makes a cycle ({' -> '.join(p.name for p, _ in chain)} -> {path.name})")
+        data = catalog.read_toml(path)
+        chain.append((path, data))
+        parent = data.pop("extends", None)
+        if parent is None:
+            return chain
+        if not isinstance(parent, str):
+            raise ConfigError(f"{path}: 'extends' must be an experiment name or a file path")
+        candidate = path.parent / parent
+        path = candidate if candidate.suffix == ".toml" and candidate.is_file() else experiment_path(parent)
+
+
+def _read(path: Path) -> dict[str, Any]:
+    """Raw TOML of ``path`` with its ``extends`` chain merged: a child's keys win, its sections are
+    merged key by key, and a description is not inherited."""
+    merged: dict[str, Any] = {}
+    for _, data in reversed(_chain(path)):
+        merged.pop("description", None)
+        for key, value in data.items():
+            merged[key] = {**merged[key], **value} if isinstance(value, dict) and isinstance(merged.get(key), dict) else value
     return merged
 
 
@@ -160,11 +167,9 @@ def definition_files(name_or_path: str) -> list[Path]:
     that cannot be found, read or parsed (a sweep's fingerprint hashes these files)."""
     from .robot import robot_path
 
-    files = [experiment_path(name_or_path)]
-    plant = _read(files[0]).get("plant")  # reads the whole chain: refuses a cycle or a bad file, naming it
-    while isinstance(parent := catalog.read_toml(files[-1]).get("extends"), str):
-        candidate = files[-1].parent / parent  # found as _read finds it
-        files.append(candidate if candidate.suffix == ".toml" and candidate.is_file() else experiment_path(parent))
+    path = experiment_path(name_or_path)
+    files = [p for p, _ in _chain(path)]
+    plant = _read(path).get("plant")
     if isinstance(plant, dict) and plant.get("type") == "arm" and isinstance(plant.get("robot"), str):
         files.append(robot_path(plant["robot"]))
     return files
