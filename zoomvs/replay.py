@@ -188,7 +188,8 @@ def _compressed(data: bytes) -> str:
 def panel_data(recording: Recording) -> dict[str, Any]:
     """What the camera-image panel draws: per-frame times, f (mm) and pixels (×10, integers)."""
     camera, zoom = recording.camera, recording.meta["zoom"]
-    pixels = np.round(recording.p * 10.0)
+    with np.errstate(over="ignore"):  # a pixel beyond ±1.8e307 is not drawn either way
+        pixels = np.round(recording.p * 10.0)
     return {"t": np.round(recording.t, 4).tolist(), "f_mm": np.round(recording.f * 1e3, 3).tolist(),
             "n": int(recording.p.shape[1]),
             "p10": [None if not np.isfinite(v) else int(v) for v in pixels.reshape(-1)],

@@ -11,6 +11,7 @@ import json
 import lzma
 import math
 import reprlib
+import tokenize
 import zipfile
 import zlib
 from dataclasses import asdict
@@ -67,8 +68,11 @@ SHAPES: dict[str, tuple[int | str, ...]] = {
     "q": ("k", "nq"), "qdot": ("k", "nv"), "v": ("k", "nv"), "slack": ("k",), "solve_time": ("k",),
     "active_rows": ("k",), "limits_active": ("k",), "zoom_limited": ("k",), "solver_failures": ("k",),
     "p_star": ("n", 2)}
-#: arrays that must hold finite numbers only (a replay draws them)
+#: arrays that must hold finite numbers within ±MAX_MAGNITUDE only (a replay draws them)
 FINITE = ("t", "X_WC", "f", "q", "p_star")
+#: the largest magnitude of a drawn number (metres, pixels, seconds, px/m, radians): none comes near, and
+#: a product of two stays far within the single precision of a replay page
+MAX_MAGNITUDE = 1e9
 #: the scenario settings a run log's meta must have (see scenario_meta)
 META_KEYS = ("summary", "camera", "plant", "zoom", "X_goal", "f_goal", "points_W", "dt")
 #: the most array data a run log may declare: the simulator's 2,000,000-step limit logs about 2 GB for an
@@ -93,15 +97,19 @@ def load_run(path: str | Path) -> tuple[RunLog, np.ndarray, dict[str, Any]]:
     path = Path(path)
     _check_file(path)
     try:
-        with zipfile.ZipFile(path) as archive:
+        archive = zipfile.ZipFile(path)
+    except OSError as exc:
+        raise RunLogError(f"{path}: cannot read it ({exc.strerror})") from None
+    except _READ_ERRORS:
+        raise RunLogError(f"{path}: not a readable zoomvs run log (not an npz archive)") from None
+    with archive:
+        try:
             meta = _read_meta(path, archive)
             headers = {name: _header(path, archive, name) for name in SHAPES}
             _check_arrays(path, headers, meta)
             arrays = {name: _read(archive, name) for name in SHAPES}
-    except zipfile.BadZipFile:
-        raise RunLogError(f"{path}: not a readable zoomvs run log (not an npz archive)") from None
-    except _READ_ERRORS as exc:
-        raise RunLogError(f"{path}: not a readable zoomvs run log ({exc.strerror if isinstance(exc, OSError) and exc.strerror else exc})") from None
+        except _READ_ERRORS as exc:
+            raise RunLogError(f"{path}: not a readable zoomvs run log (damaged: {_reason(exc)})") from None
     _check_values(path, arrays, meta)
     p_star = arrays.pop("p_star")
     return RunLog(**arrays), p_star, meta
@@ -128,7 +136,8 @@ def _header(path: Path, archive: zipfile.ZipFile, name: str) -> tuple[tuple[int,
         try:
             readers = {(1, 0): npy.read_array_header_1_0, (2, 0): npy.read_array_header_2_0}
             shape, _, dtype = readers[npy.read_magic(handle)](handle)
-        except (KeyError, ValueError):  # not quoting numpy, whose message suggests allow_pickle
+        except (KeyError, ValueError, SyntaxError, RecursionError, tokenize.TokenError):  # not quoting numpy: its
+            # messages suggest allow_pickle
             raise RunLogError(f"{path}: {member} is not a readable .npy array (damaged header)") from None
         data_size = info.file_size - handle.tell()
     if dtype.hasobject:
@@ -208,15 +217,16 @@ def _check_camera(path: Path, camera: dict[str, Any]) -> None:
 
 
 def _numbers(path: Path, key: str, value: Any, shape: tuple[int | str, ...]) -> np.ndarray:
-    """``value`` as a float array of ``shape`` ("n": any length from 1) holding finite numbers only."""
+    """``value`` as a float array of ``shape`` ("n": any length from 1) of finite numbers within
+    ±MAX_MAGNITUDE."""
     try:
         array = np.array(value)
     except (ValueError, TypeError):  # ragged lists
         array = np.array(None)
     fits = array.ndim == len(shape) and all(dim == want or (want == "n" and dim > 0) for dim, want in zip(array.shape, shape))
-    if not (array.dtype.kind in "iuf" and fits and np.isfinite(array).all()):
+    if not (array.dtype.kind in "iuf" and fits and (np.abs(array) <= MAX_MAGNITUDE).all()):
         what = "a finite number" if shape == () else f"finite numbers of shape {_shape(shape)}"
-        raise RunLogError(f"{path}: meta {key} must be {what} (got {_short(value)})")
+        raise RunLogError(f"{path}: meta {key} must be {what} within ±{MAX_MAGNITUDE:g} (got {_short(value)})")
     return array.astype(float)
 
 
@@ -253,9 +263,10 @@ def _check_values(path: Path, arrays: dict[str, np.ndarray], meta: dict[str, Any
     """Finite poses, focal lengths, joints and desired pixels; positive f; t = t₀ + k·dt."""
     for name in FINITE:
         array = arrays[name]
-        bad = np.flatnonzero(~np.isfinite(array).all(axis=tuple(range(1, array.ndim))))
+        bad = np.flatnonzero(~(np.abs(array) <= MAX_MAGNITUDE).all(axis=tuple(range(1, array.ndim))))  # NaN too
         if bad.size:
-            raise RunLogError(f"{path}: {name} is not finite at {'row' if name == 'p_star' else 'step'} {bad[0]}")
+            where = f"{'row' if name == 'p_star' else 'step'} {bad[0]}"
+            raise RunLogError(f"{path}: {name} at {where} is not a finite number within ±{MAX_MAGNITUDE:g}")
     bad = np.flatnonzero(arrays["f"] <= 0)
     if bad.size:
         raise RunLogError(f"{path}: f must be positive (f = {arrays['f'][bad[0]]:g} m at step {bad[0]})")
@@ -267,6 +278,13 @@ def _check_values(path: Path, arrays: dict[str, np.ndarray], meta: dict[str, Any
         if steps[k - 1] <= 0:
             raise RunLogError(f"{path}: t does not increase at step {k} ({t[k - 1]:g} s, then {t[k]:g} s)")
         raise RunLogError(f"{path}: t advances by {steps[k - 1]:g} s at step {k}, not by the log's dt = {dt:g} s")
+
+
+def _reason(exc: Exception) -> str:
+    """What went wrong reading a damaged archive, in words."""
+    if isinstance(exc, OSError) and exc.strerror:
+        return exc.strerror
+    return " ".join(str(exc).split()) or "its data ends too early"  # one line
 
 
 def _shape(shape: tuple[int | str, ...]) -> str:
