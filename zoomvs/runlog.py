@@ -90,10 +90,10 @@ _READ_ERRORS = (zipfile.BadZipFile, zlib.error, lzma.LZMAError, EOFError, ValueE
 
 
 def load_run(path: str | Path) -> tuple[RunLog, np.ndarray, dict[str, Any]]:
-    """(log, p_star, meta) of a run log written by :func:`save_run`, checked before anything is loaded:
-    the meta settings, every array's type and shape (consistent with each other) and size read from the
-    archive's headers, and then finite, steadily increasing time stamps. Raises :class:`RunLogError`
-    naming the file and the problem."""
+    """(log, p_star, meta) of a run log written by :func:`save_run`, checked before any array is loaded:
+    the meta settings, and every array's type, shape (consistent with the others) and size read from the
+    archive's headers; then the drawn numbers (finite, within ±MAX_MAGNITUDE) and the time stamps
+    (t = t₀ + k·dt). Raises :class:`RunLogError` naming the file and the problem."""
     path = Path(path)
     _check_file(path)
     try:
@@ -120,6 +120,8 @@ def _check_file(path: Path) -> None:
         raise RunLogError(f"{path}: is a folder, not a run log file")
     if not path.exists():
         raise RunLogError(f"{path}: no such file")
+    if not path.is_file():
+        raise RunLogError(f"{path}: not a regular file (a device, a pipe or a socket), not a run log")
     if path.stat().st_size == 0:
         raise RunLogError(f"{path}: the file is empty, not a run log")
 
