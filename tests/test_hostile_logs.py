@@ -222,6 +222,8 @@ OPTIONS = {
     "fps inf": (_good_log, [*REPLAY, "--fps", "inf"], f"{FPS} (got inf)"),
     "fps 0": (_good_log, [*REPLAY, "--fps", "0"], f"{FPS} (got 0)"),
     "fps -5": (_good_log, [*REPLAY, "--fps=-5"], f"{FPS} (got -5)"),
+    "a device as the log": (_nothing, ["replay", "/dev/zero", "--html", PAGE],
+                            "/dev/zero: not a regular file (a device, a pipe or a socket), not a run log"),
     "live fps 1e9": (_good_log, ["replay", LOG, "--fps", "1e9"], f"{FPS} (got 1e+09)"),
     "live bad log": (changed(t=_t_nan), ["replay", LOG], "log.npz: t at step 50 is not a finite number within ±1e+09"),
     "html under a file": (_a_file, ["replay", LOG, "--html", "afile/page.html"],
@@ -273,3 +275,13 @@ def test_a_log_larger_than_the_limit_is_refused_before_loading(good, monkeypatch
     monkeypatch.setattr(runlog, "MAX_BYTES", 10_000)
     with pytest.raises(RunLogError, match=r"its arrays take [\d,]+ bytes, more than the 10,000 bytes a run log may hold"):
         load_run(good)
+
+
+def test_the_help_states_the_replay_bounds(capsys):
+    from zoomvs.cli import build_parser
+    from zoomvs.replay import MAX_FPS, MAX_FRAMES
+
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["replay", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert f"in (0, {MAX_FPS:g}]" in text and f"at most {MAX_FRAMES:,} frames" in text
