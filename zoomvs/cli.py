@@ -30,9 +30,8 @@ def _run_one(name: str, out_dir: Path, figures: bool, quiet: bool, view: float |
     if view is None:
         run = simulate(experiment.scenario)
     else:
-        from .live import LiveView, raise_on_sigterm
+        from .live import LiveView
 
-        raise_on_sigterm()
         with LiveView(experiment.scenario, speed=view) as live:
             run = simulate(experiment.scenario, on_step=live.on_step)
     summary = summarize(run)
@@ -222,7 +221,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from .live import raise_on_sigterm
+
     args = build_parser().parse_args(argv)
+    raise_on_sigterm()  # SIGTERM exits 143 through the cleanup of open files and servers
     try:
         return args.func(args)
     except ZoomvsError as exc:
