@@ -15,8 +15,11 @@ import qpsolvers
 
 from ..errors import ConfigError, ZoomvsError
 
-#: solver options that make the answer accurate enough to pass the residual check
-SOLVER_OPTIONS = {"osqp": {"eps_abs": 1e-8, "eps_rel": 1e-8, "polish": True, "max_iter": 100000},
+#: solver options that make the answer accurate enough to pass the residual check (1e-7) of :func:`solve`;
+#: daqp's default primal tolerance, 1e-6, let a joint held on its bound cross it by up to 1e-6, and every
+#: such step fell back to proxqp
+SOLVER_OPTIONS = {"daqp": {"primal_tol": 1e-9},
+                  "osqp": {"eps_abs": 1e-8, "eps_rel": 1e-8, "polish": True, "max_iter": 100000},
                   "proxqp": {"eps_abs": 1e-9}}
 
 
