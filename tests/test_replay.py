@@ -366,7 +366,7 @@ def test_sigterm_while_run_writes_the_replay_page_leaves_no_temporary(tmp_path):
     while process.poll() is None and not (log.exists() and _writes_in(process.pid, pages)):
         time.sleep(0.0005)
     process.send_signal(signal.SIGTERM)
-    assert process.wait(timeout=60) == -signal.SIGTERM, "the run ended before the page was being written"
+    assert process.wait(timeout=60) == 128 + signal.SIGTERM, "the run ended before the page was being written"
     assert list(pages.iterdir()) == []
     load_run(log)  # written whole before the page
 
