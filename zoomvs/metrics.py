@@ -1,16 +1,76 @@
-"""Run summary (SPEC §7): convergence, final pose error, zoom, visibility and depth figures."""
+"""Run summary (SPEC §7): convergence, final pose error, retreat and time to converge, zoom, visibility and
+depth figures."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from .geometry import pose_error
+from .geometry import points_in_frame, pose_error
 from .simulation import Run, steady_error
 
 
 #: rad (or m): a joint this far past a limit is outside it; a QP that stops a joint on its bound leaves
 #: round-off of about 1e-17 there
 JOINT_LIMIT_TOLERANCE = 1e-9
+
+#: the pose error within which a run counts as converged for its *time to converge*: 1 mm of translation
+#: per 2 m of mean goal depth of the target points (the paper's scene is 2 m away) and 1 mrad
+SETTLE_TRANSLATION_PER_DEPTH = 1e-3 / 2.0  #: m of translation tolerance per m of mean goal depth
+SETTLE_ROTATION = 1e-3  #: rad
+
+
+def _goal_errors(X_WC: np.ndarray, X_goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per logged step, the camera centre in the goal camera frame (k, 3; m) and the total rotation angle
+    from the goal (k; rad): :func:`~zoomvs.geometry.pose_error` for every step at once."""
+    X = np.linalg.solve(X_goal, X_WC) if len(X_WC) else np.zeros((0, 4, 4))
+    R = X[:, :3, :3]
+    axis = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=-1)
+    # θ = atan2(sin θ, cos θ): accurate at small angles, where arccos of the trace is not
+    angle = np.arctan2(0.5 * np.linalg.norm(axis, axis=-1), 0.5 * (np.trace(R, axis1=1, axis2=2) - 1.0))
+    return X[:, :3, 3], angle
+
+
+def retreat(run: Run) -> float:
+    """Camera retreat (mm): how far the camera centre moved backwards along the goal camera's optical axis
+    beyond both the start and the goal.
+
+    With b(t) = −z(t), z(t) the camera centre's z coordinate in the goal camera frame (b > 0: behind the
+    goal, farther from the target), retreat = max(0, max_t b(t) − max(b(0), 0)): the goal is b = 0. A
+    camera that only approaches (from in front of or behind the goal) has none; one that backs 5 cm
+    behind the farther of start and goal and comes back has 50 mm; one that ends behind the goal without
+    converging keeps the retreat it made. The axis is the goal's, fixed for the run: b is then a
+    coordinate of the camera position alone, independent of the path and the camera's orientation, and it
+    is the depth axis of the target at the goal; along the current (turning) optical axis a sideways
+    motion of a tilted camera would count as retreat. For a start rotated about the optical axis
+    (IBVS's classical retreat), the two axes coincide.
+    """
+    position, _ = _goal_errors(run.log.X_WC, run.scenario.X_goal)
+    if not len(position):
+        return 0.0
+    b = -position[:, 2]
+    return float(max(0.0, b.max() - max(b[0], 0.0)) * 1e3)
+
+
+def settle_tolerance(run: Run) -> tuple[float, float]:
+    """(m, rad): the pose error within which :func:`time_to_converge` counts the camera as at its goal:
+    :data:`SETTLE_TRANSLATION_PER_DEPTH` × the mean depth of the target points in the goal camera frame,
+    and :data:`SETTLE_ROTATION`."""
+    depth = float(points_in_frame(run.scenario.X_goal, run.scenario.points_W)[:, 2].mean())
+    return SETTLE_TRANSLATION_PER_DEPTH * depth, SETTLE_ROTATION
+
+
+def time_to_converge(run: Run) -> float | None:
+    """Time to converge (s): the first logged time from which the true camera pose error stays within
+    :func:`settle_tolerance` (the distance of the camera centre from the goal's, and the total rotation
+    angle) up to the end of the run; None if the last logged pose is outside it (the run never settled).
+    The same definition holds under pixel noise, where the pose jitters and may never settle."""
+    position, angle = _goal_errors(run.log.X_WC, run.scenario.X_goal)
+    tol_t, tol_r = settle_tolerance(run)
+    inside = (np.linalg.norm(position, axis=1) <= tol_t) & (angle <= tol_r)
+    if not len(inside) or not inside[-1]:
+        return None
+    outside = np.flatnonzero(~inside)
+    return float(run.log.t[outside[-1] + 1 if len(outside) else 0])
 
 
 def _pose_figures(run: Run, k: int) -> dict[str, float]:
@@ -33,7 +93,9 @@ def _time_lost(outside: np.ndarray, dt: float) -> float:
 def summarize(run: Run) -> dict:
     """Figures of one run. ``final`` is the last step, ``at_report_time`` the state at the paper's run
     time (None if the run ended earlier). Time outside counts steps with any point outside the image
-    (or inside the δ_min margin) × dt."""
+    (or inside the δ_min margin) × dt. ``retreat_mm`` and ``time_to_converge_s`` (None: never settled)
+    are defined by :func:`retreat` and :func:`time_to_converge`, within ``settle_translation_mm`` and
+    ``settle_rotation_rad``."""
     sc, log = run.scenario, run.log
     k_last = len(log.t) - 1
     cam = sc.camera
@@ -51,6 +113,7 @@ def summarize(run: Run) -> dict:
                   "max_speed_ratio": float(np.max(np.abs(log.qdot) / robot.v_max)),
                   "velocity_tracking_rms": float(np.sqrt(np.mean((log.v - log.qdot) ** 2)))}  # rad/s, all joints
     slack_steps = log.slack > 1e-9
+    settle_t, settle_r = settle_tolerance(run)
     return {
         "name": sc.name,
         "controller": sc.controller.name,
@@ -68,6 +131,10 @@ def summarize(run: Run) -> dict:
         "steady": dict(zip(("translation_mm", "rotation_rad"), np.multiply(
             steady_error(log, sc.X_goal, sc.tolerances.steady_window, sc.dt), (1e3, 1.0)).tolist())),
         "steady_window_s": sc.tolerances.steady_window,
+        "retreat_mm": retreat(run),
+        "time_to_converge_s": time_to_converge(run),
+        "settle_translation_mm": settle_t * 1e3,
+        "settle_rotation_rad": settle_r,
         "events": list(run.events),
         "at_report_time": _pose_figures(run, k_report) if k_report <= k_last else None,
         "report_time_s": sc.report_time,

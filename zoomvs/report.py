@@ -207,6 +207,11 @@ def _fmt(x: Any, digits: int = 3) -> str:
     return str(x)
 
 
+def _seconds(x: float | None, unit: str = " s") -> str:
+    """A time in s, or "–" (a run that never settled has no time to converge)."""
+    return "–" if x is None else f"{x:.2f}{unit}"
+
+
 def summary_lines(summary: dict[str, Any], paper: dict[str, Any] | None) -> list[str]:
     """The run summary as text lines (printed by the CLI, embedded in the report)."""
     fin, rep = summary["final"], summary["at_report_time"]
@@ -219,6 +224,9 @@ def summary_lines(summary: dict[str, Any], paper: dict[str, Any] | None) -> list
         f"steady state    RMS over the last {summary['steady_window_s']:g} s: translation (largest axis) "
         f"{summary['steady']['translation_mm']:.4g} mm, rotation {summary['steady']['rotation_rad']:.3g} rad",
         f"final zoom      f = {fin['f_mm']:.2f} mm",
+        f"retreat         {summary['retreat_mm']:.3g} mm back along the goal optical axis beyond the start and the goal; "
+        f"time to converge {_seconds(summary['time_to_converge_s'])} (pose within {summary['settle_translation_mm']:.3g} mm / "
+        f"{summary['settle_rotation_rad'] * 1e3:g} mrad from then on)",
         f"visibility      min δ = {summary['min_delta_px']:.1f} px; points outside the image for {summary['time_outside_image_s']:.2f} s "
         f"({summary['points_outside_at_start']} outside at the start); δ < δ_min for {_fmt(summary['time_outside_margin_s'])} s",
         f"depth estimate  max |Ẑ − Z| = {summary['final_depth_error_max_mm']:.3g} mm at the end ({summary['initial_depth_error_max_mm']:.3g} mm at the start)",
@@ -266,6 +274,11 @@ def write_run_report(run: Run, summary: dict[str, Any], paper: dict[str, Any] | 
           f"Outcome `{summary['outcome']}`: {OUTCOMES[summary['outcome']]}.", "",
           "Success is judged on the true camera pose: ‖s − s*‖ below its tolerance **and** the pose error within "
           f"{sc.tolerances.translation * 1e3:g} mm / {sc.tolerances.rotation:g} rad.", "",
+          "Retreat: how far the camera centre went back along the goal camera's optical axis beyond both the "
+          "start and the goal (the figure of Gans, Hutchinson and Corke's visual-servo performance tests). Time to "
+          "converge: the first time from which the true pose error stays within "
+          f"{summary['settle_translation_mm']:.3g} mm (1 mm per 2 m of mean goal depth of the target points) and "
+          f"{summary['settle_rotation_rad'] * 1e3:g} mrad; – if the run never settled.", "",
           "As in the paper's simulation, every point is projected even when it lies outside the image; the "
           "report counts the time any point spent outside.", "",
           f"Run log: `{log_name}` (numpy .npz, no pickle).", ""]
@@ -282,12 +295,15 @@ def write_run_report(run: Run, summary: dict[str, Any], paper: dict[str, Any] | 
 
 
 def side_by_side(summaries: list[dict[str, Any]]) -> str:
-    """One column per controller: convergence, pose error, visibility, joint limits, zoom, QP use."""
+    """One column per controller: convergence, pose error, time to converge, retreat, visibility, joint
+    limits, zoom, QP use."""
     rows = [
         ("outcome", lambda s: s["outcome"]),
         ("time (s)", lambda s: f"{s['time_s']:.2f}"),
         ("final error in x, y, z (mm, absolute)", lambda s: f"{s['final']['err_x_mm']:.3g}, {s['final']['err_y_mm']:.3g}, {s['final']['err_z_mm']:.3g}"),
         ("final rotation error (rad)", lambda s: f"{s['final']['rotation_rad']:.2g}"),
+        ("time to converge (s)", lambda s: _seconds(s["time_to_converge_s"], "")),
+        ("retreat (mm)", lambda s: f"{s['retreat_mm']:.3g}"),
         ("min δ (px)", lambda s: f"{s['min_delta_px']:.1f}"),
         ("time with a point outside the image (s)", lambda s: f"{s['time_outside_image_s']:.2f}"),
         ("time inside the δ_min margin (s)", lambda s: _fmt(s["time_outside_margin_s"])),
@@ -307,7 +323,7 @@ def side_by_side(summaries: list[dict[str, Any]]) -> str:
 def comparison_table(rows: list[tuple[dict[str, Any], dict[str, Any] | None]]) -> str:
     """Markdown table of several runs, with the paper's figures where the run reproduces one."""
     head = ("| experiment | space | depth | outcome | t end (s) | \\|x\\| mm | \\|y\\| mm | \\|z\\| mm | yaw (rad) | final f (mm) "
-            "| min δ (px) | outside (s) | at 22 s: \\|x\\|, \\|y\\|, \\|z\\| mm | wall (s) | paper \\|x\\|, \\|y\\|, \\|z\\| mm; f |")
+            "| retreat (mm) | time to converge (s) | min δ (px) | outside (s) | at 22 s: \\|x\\|, \\|y\\|, \\|z\\| mm | wall (s) | paper \\|x\\|, \\|y\\|, \\|z\\| mm; f |")
     lines = [head, "|" + "---|" * (head.count("|") - head.count("\\|") - 1)]
     for s, paper in rows:
         fin, rep = s["final"], s["at_report_time"]
@@ -318,6 +334,6 @@ def comparison_table(rows: list[tuple[dict[str, Any], dict[str, Any] | None]]) -
             ref = f"{e[0]:g}, {e[1]:g}, {e[2]:g}; {_fmt(paper.get('final_f_mm'))}"
         lines.append(f"| {s['name']} | {s['space']} | {s['estimator']} | {s['outcome']} | {s['time_s']:.2f} | "
                      f"{fin['err_x_mm']:.2g} | {fin['err_y_mm']:.2g} | {fin['err_z_mm']:.2g} | {fin['yaw_rad']:.2g} | "
-                     f"{fin['f_mm']:.2f} | {s['min_delta_px']:.1f} | {s['time_outside_image_s']:.2f} | {at} | "
+                     f"{fin['f_mm']:.2f} | {s['retreat_mm']:.3g} | {_seconds(s['time_to_converge_s'], '')} | {s['min_delta_px']:.1f} | {s['time_outside_image_s']:.2f} | {at} | "
                      f"{s['wall_time_s']:.2f} | {ref} |")
     return "\n".join(lines)

@@ -67,7 +67,7 @@ SUCCESS = ("a run succeeds when it converged (the true camera pose within tolera
 COLUMNS = ("variant", "start", "seed", "success", "outcome", "message", "err_translation_mm", "err_rotation_rad",
            "steady_translation_mm", "steady_rotation_rad",
            "time_s", "min_delta_px", "time_outside_image_s", "time_lost_s", "time_outside_margin_s", "joint_limit_steps",
-           "final_f_mm", "slack_time_s", "solver_failures", "wall_s", "same_run_as")
+           "final_f_mm", "slack_time_s", "solver_failures", "wall_s", "same_run_as", "retreat_mm", "time_to_converge_s")
 MAX_STARTS = 100_000  #: starts per variant at most (a larger count would only exhaust the memory while drawing them)
 
 
@@ -252,7 +252,8 @@ def run_task(base: str, variant: dict[str, Any], start: dict[str, Any], start_id
             "time_lost_s": summary["time_lost_s"],
             "time_outside_margin_s": summary["time_outside_margin_s"], "joint_limit_steps": joint_steps,
             "final_f_mm": final["f_mm"], "slack_time_s": summary["slack_time_s"],
-            "solver_failures": summary["solver_failures"], "wall_s": time.perf_counter() - t0}
+            "solver_failures": summary["solver_failures"], "retreat_mm": summary["retreat_mm"],
+            "time_to_converge_s": summary["time_to_converge_s"], "wall_s": time.perf_counter() - t0}
 
 
 class InlineExecutor(Executor):
@@ -432,28 +433,35 @@ def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
 
 
 def _finite(rows: list[dict[str, Any]], key: str) -> np.ndarray:
-    """The finite values of one column (a run that raised has None, one that lost its target may have NaN)."""
-    values = np.array([r[key] for r in rows if r[key] is not None], dtype=float)
+    """The finite values of one column (a run that raised has None, one that lost its target may have NaN,
+    one that never settled has no time to converge, a row stored before the column existed lacks it)."""
+    values = np.array([r[key] for r in rows if r.get(key) is not None], dtype=float)
     return values[np.isfinite(values)]
 
 
 def summary_table(rows: Iterable[dict[str, Any]]) -> str:
-    """Markdown: one line per variant."""
+    """Markdown: one line per variant. Convergence time is when the run stopped converged (‖s̃‖ at its
+    tolerance); time to converge is when the true pose came to stay within 1 mm per 2 m of goal depth and
+    1 mrad (:func:`zoomvs.metrics.time_to_converge`), over the runs that settled; retreat is over every run
+    that ran (:func:`zoomvs.metrics.retreat`)."""
     by_variant: dict[str, list[dict[str, Any]]] = {}
     for row in rows:
         by_variant.setdefault(row["variant"], []).append(row)
     lines = ["| variant | runs | success | 95 % CI | lost a point | left a joint limit | error median / p95 (mm) | "
-             "steady-state error median (mm) | convergence time median / p95 (s) |", "|---|---|---|---|---|---|---|---|---|"]
+             "steady-state error median (mm) | convergence time median / p95 (s) | settled | time to converge median / p95 (s) | "
+             "retreat median / p95 (mm) |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, group in by_variant.items():
         n, ok = len(group), sum(r["success"] for r in group)
         lo, hi = wilson(ok, n)
         err, steady = _finite(group, "err_translation_mm"), _finite(group, "steady_translation_mm")
         conv = np.array([r["time_s"] for r in group if r["outcome"] == "converged"])
+        settle, back = _finite(group, "time_to_converge_s"), _finite(group, "retreat_mm")
         lost = sum(1 for r in group if (r["time_lost_s"] or 0) > 0)
         joints = sum(1 for r in group if (r["joint_limit_steps"] or 0) > 0)
         q = lambda a, p: f"{np.percentile(a, p):.3g}" if len(a) else "–"  # noqa: E731
         lines.append(f"| {name} | {n} | {ok / n:.1%} | {lo:.1%}–{hi:.1%} | {lost} | {joints} | {q(err, 50)} / {q(err, 95)} | "
-                     f"{q(steady, 50)} | {q(conv, 50)} / {q(conv, 95)} |")
+                     f"{q(steady, 50)} | {q(conv, 50)} / {q(conv, 95)} | {len(settle)} | {q(settle, 50)} / {q(settle, 95)} | "
+                     f"{q(back, 50)} / {q(back, 95)} |")
     same = sorted({(r["variant"], r["same_run_as"]) for rows in by_variant.values() for r in rows if r.get("same_run_as")})
     if same:
         lines.append("\nSame runs (the controller does not read the factor that differs, so these ran once): "
@@ -462,7 +470,8 @@ def summary_table(rows: Iterable[dict[str, Any]]) -> str:
 
 
 def plot_sweep(rows: list[dict[str, Any]], path: Path) -> Path:
-    """Success rate (with its 95 % interval), final error CDF, smallest δ and convergence time per variant."""
+    """Success rate (with its 95 % interval), final error CDF, retreat CDF, smallest δ and time to converge
+    (of the runs that settled) per variant."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -472,7 +481,7 @@ def plot_sweep(rows: list[dict[str, Any]], path: Path) -> Path:
 
     variants = sorted({r["variant"] for r in rows})
     groups = {v: [r for r in rows if r["variant"] == v] for v in variants}
-    fig, axes = plt.subplots(2, 2, figsize=(12, 8))
+    fig, axes = plt.subplots(2, 3, figsize=(17, 8))
     rates = [sum(r["success"] for r in g) / len(g) for g in groups.values()]
     bounds = np.array([wilson(sum(r["success"] for r in g), len(g)) for g in groups.values()])
     axes[0, 0].barh(range(len(variants)), rates, xerr=np.abs(bounds.T - rates), color="tab:blue")
@@ -483,16 +492,23 @@ def plot_sweep(rows: list[dict[str, Any]], path: Path) -> Path:
         if len(err):
             axes[0, 1].step(err, np.arange(1, len(err) + 1) / len(g), where="post", label=v)
         axes[1, 0].hist(_finite(g, "min_delta_px"), bins=20, histtype="step", label=v)
+        back = np.sort(_finite(g, "retreat_mm"))
+        if len(back):
+            axes[0, 2].step(back, np.arange(1, len(back) + 1) / len(g), where="post", label=v)
     axes[0, 1].set_xscale("log")
     axes[0, 1].set_xlabel("final translation error, largest axis (mm)")
     axes[0, 1].set_ylabel("fraction of runs")
     axes[0, 1].legend(fontsize=6)
     axes[1, 0].set_xlabel("smallest δ over the run (px)")
     axes[1, 0].legend(fontsize=6)
-    times = [[r["time_s"] for r in g if r["outcome"] == "converged"] or [np.nan] for g in groups.values()]
+    axes[0, 2].set_xlabel("retreat along the goal optical axis (mm)")
+    axes[0, 2].set_ylabel("fraction of runs")
+    axes[0, 2].legend(fontsize=6)
+    times = [list(_finite(g, "time_to_converge_s")) or [np.nan] for g in groups.values()]
     axes[1, 1].boxplot(times, orientation="horizontal")
     axes[1, 1].set_yticks(range(1, len(variants) + 1), variants, fontsize=7)
-    axes[1, 1].set_xlabel("convergence time of converged runs (s)")
+    axes[1, 1].set_xlabel("time to converge of the runs that settled (s; pose within 1 mm per 2 m of depth, 1 mrad)")
+    axes[1, 2].axis("off")
     fig.tight_layout()
     return _save(fig, path)
 
