@@ -201,3 +201,21 @@ def test_on_ablation_visibility_the_qp_with_visibility_beats_the_pseudo_inverse_
     assert len(qp) == len(law) == 12
     assert sum(r["success"] for r in qp) > sum(r["success"] for r in law)
     assert all(r["time_lost_s"] == 0.0 for r in qp) and any(r["time_lost_s"] > 0.0 for r in law)
+
+
+def test_sweep_rows_and_table_carry_retreat_and_time_to_converge(tmp_path):
+    from zoomvs.sweep import COLUMNS, plot_sweep, summary_table
+
+    assert {"retreat_mm", "time_to_converge_s", "time_s", "err_translation_mm"} <= set(COLUMNS)
+    base = {"success": True, "outcome": "converged", "err_translation_mm": 0.001, "steady_translation_mm": 0.001,
+            "time_lost_s": 0.0, "joint_limit_steps": 0, "min_delta_px": 50.0, "same_run_as": ""}
+    rows = [{**base, "variant": "a", "start": i, "time_s": 40.0 + i, "retreat_mm": float(back), "time_to_converge_s": settle}
+            for i, (back, settle) in enumerate([(0, 10.0), (2, 20.0), (4, None), (6, 30.0), (8, 40.0)])]
+    rows[2].update(success=False, outcome="stall")
+    rows.append({**base, "variant": "b", "start": 0, "time_s": 41.0})  # a row stored before the columns existed
+    table = summary_table(rows)
+    assert "| time to converge median / p95 (s) | retreat median / p95 (mm) |" in table.splitlines()[0]
+    # convergence time over the 4 converged runs; time to converge over the 4 that settled; retreat over all 5
+    assert table.splitlines()[2].endswith("| 42 / 43.9 | 4 | 25 / 38.5 | 4 / 7.6 |")
+    assert table.splitlines()[3].endswith("| 41 / 41 | 0 | – / – | – / – |")
+    assert plot_sweep(rows, tmp_path / "sweep.png").stat().st_size > 0
