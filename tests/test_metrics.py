@@ -150,3 +150,16 @@ def test_summarize_keeps_its_keys():
     _, summary = run_experiment("paper-sim2")
     assert {"final", "steady", "time_s", "outcome", "min_delta_px", "time_lost_s", "retreat_mm", "time_to_converge_s",
             "settle_translation_mm", "settle_rotation_rad"} <= summary.keys()
+
+
+def test_on_the_lens_limit_the_qp_buys_visibility_with_retreat():
+    """panda-qp-lens-limit starts 5 cm too close with the lens at its widest: the QP backs the camera away
+    to keep every point in the margin, the pseudo-inverse law does not (and loses a point)."""
+    (qp, s_qp), (law, s_law) = run_experiment("panda-qp-lens-limit"), run_experiment("panda-qp-lens-limit", "pseudo-inverse")
+    for run, summary in ((qp, s_qp), (law, s_law)):  # the retreat from pose_error, step by step
+        b = np.array([-pose_error(X, run.scenario.X_goal)["translation"][2] for X in run.log.X_WC])
+        assert b[0] == pytest.approx(-0.05, abs=1e-9)  # in front of the goal: approaching it is no retreat
+        assert summary["retreat_mm"] == pytest.approx(max(0.0, b.max()) * 1e3, rel=1e-9, abs=1e-12)
+    assert 50.0 < s_qp["retreat_mm"] < 150.0 and s_qp["time_outside_image_s"] == 0.0
+    assert s_law["retreat_mm"] < 1.0 and s_law["time_outside_image_s"] > 0.0
+    assert s_qp["time_to_converge_s"] < s_qp["time_s"] and s_law["time_to_converge_s"] < s_law["time_s"]
