@@ -111,7 +111,9 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[Any, str], Any], Any]]] = {
     "run": {"dt": (number(positive=True), 0.01), "t_max": (number(positive=True), 60.0),
             "report_time": (number(non_negative=True), 22.0), "tol_features": (number(positive=True), 1e-6),
             "tol_translation": (number(positive=True), 1e-4), "tol_rotation": (number(positive=True), 1e-4),
-            "stall_window": (number(positive=True), 5.0), "steady_window": (number(positive=True), 5.0)},
+            "stall_window": (number(positive=True), 5.0), "steady_window": (number(positive=True), 5.0),
+            # the stop test: the estimated remaining motion Ĵ⁺s̃ below this fraction of the pose tolerance
+            "stop_fraction": (number(positive=True, maximum=1.0), 0.1)},
     "paper": {"label": (string, ""), "error_mm": (vector(3), None), "final_f_mm": (number(), None),
               "matlab_time_s": (number(), None)},
 }
@@ -362,7 +364,7 @@ def load_experiment(name_or_path: str, controller: str | None = None,
         zoom=zoom, X_start=X_start, f_start=f_start, X_goal=X_goal, f_goal=f_goal,
         dt=run["dt"], t_max=run["t_max"], report_time=run["report_time"],
         tolerances=Tolerances(run["tol_features"], run["tol_translation"], run["tol_rotation"], run["stall_window"],
-                              run["steady_window"]),
+                              run["steady_window"], run["stop_fraction"]),
         description=cfg[""]["description"], settings=cfg, robot=robot, estimator=depth["estimator"],
         sensing=_sensing(cfg, run["dt"], path), camera_model=_camera_model(cfg["calibration"], camera, path))
     try:

@@ -29,24 +29,84 @@ MAX_STEPS = 2_000_000  #: control steps a run may take (t_max / dt): its log the
 
 #: run outcomes; only "converged" is a success
 OUTCOMES = {
-    "converged": "‖s̃‖ reached its tolerance and the true camera pose error is within tolerance",
-    "pose-mismatch": "‖s̃‖ reached its tolerance but the camera pose did not (the features cannot see the remaining error)",
+    "converged": "‖s̃‖ and the servo's estimate of the remaining motion, Ĵ⁺s̃, reached their tolerances and the "
+                 "true camera pose error is within tolerance",
+    "pose-mismatch": "the stop test passed but the camera pose is outside tolerance along a direction the feature "
+                     "Jacobian cannot see (its numerical null space): the features cannot see the remaining error",
     "target-lost": "too few target points were in view for the feature space",
     "not-settled": "under pixel noise, the steady-state pose error at the time limit is above tolerance",
-    "stall": "‖s̃‖ stopped decreasing while still large (a false equilibrium of the servo)",
+    "stall": "neither ‖s̃‖ nor the estimated remaining motion Ĵ⁺s̃ kept decreasing, before the stop test passed "
+             "(a false equilibrium of the servo)",
     "timeout": "the time limit was reached before ‖s̃‖ reached its tolerance",
     "behind-camera": "a target point went behind the camera",
     "solver-failure": "no QP solver returned a valid command",
 }
 
 
+#: Ĵ's singular values below this fraction of its largest (in tolerance units) span its numerical null space
+NULL_SPACE_RCOND = 1e-8
+
+
 @dataclass(frozen=True)
 class Tolerances:
-    features: float = 1e-6  #: ‖s − s*‖ at which the run stops
+    """When a noise-free run stops and how it is judged (the stop test, in :func:`simulate`):
+
+    stop when ‖s̃‖ < ``features`` **and** the servo's own estimate of the motion still to go, Δx̂ = Ĵ⁺ s̃
+    (a camera twist from Ĵ = Ĵ(ε̂), the controller's Jacobian, so the same test for every plant), is below
+    ``stop_fraction`` of the pose tolerance: ‖Δt̂‖ < stop_fraction · translation and ‖Δθ̂‖ < stop_fraction ·
+    rotation. A feature tolerance alone is not a pose tolerance: along a weakly conditioned direction
+    (translation along the optical axis in front of a nearly planar target, singular value ≈ 0.005 of Ĵ
+    against ≈ 1 for the others) ‖s̃‖ = 1e-6 still leaves 0.1 mm. The fraction 0.1 leaves a factor 10 for
+    Ĵ's own errors along its weakest direction (Δx̂ is first order and built on the estimated depths) and
+    costs about ln(10)/λ ≈ 8 s of servo where it binds; where it does not, the run stops as before.
+
+    When the stop test passes, the true pose is judged: within ``translation`` / ``rotation`` →
+    converged; else ``pose-mismatch`` only if what keeps it out of tolerance lies in Ĵ's numerical null
+    space (singular values below :data:`NULL_SPACE_RCOND` of the largest): the features cannot see it.
+    Otherwise the run was stopped too early by a wrong Ĵ and keeps servoing.
+
+    The stall test fires when neither the best ‖s̃‖ nor the best estimated remaining motion improved by
+    1 % in ``stall_window`` s, so a pose still converging along a weak direction is not a stall."""
+
+    features: float = 1e-6  #: ‖s − s*‖ below which the run may stop
     translation: float = 1e-4  #: m, largest axis of the pose error for success
     rotation: float = 1e-4  #: rad, total rotation error for success
-    stall_window: float = 5.0  #: s without a 1 % improvement of the best ‖s̃‖ → stall
+    stall_window: float = 5.0  #: s without a 1 % improvement of the best ‖s̃‖ and of the best ‖Δx̂‖ → stall
     steady_window: float = 5.0  #: s at the end of a run over which the steady-state pose error is an RMS
+    stop_fraction: float = 0.1  #: the estimated remaining motion Δx̂ must be below this fraction of the pose tolerance
+
+
+@dataclass(frozen=True)
+class RemainingMotion:
+    """The servo's estimate of the camera motion still to go, Δx̂ = Ĵ⁺ s̃, in tolerance units: Ĵ's
+    columns are scaled by the translation and rotation tolerances (Ĵ_T = Ĵ diag(t_tol·1₃, r_tol·1₃)), so
+    that its conditioning and null space do not depend on units, and the pseudo-inverse drops singular
+    values below :data:`NULL_SPACE_RCOND` of the largest. ``size`` is max(‖Δt̂‖/t_tol, ‖Δθ̂‖/r_tol)."""
+
+    dx: np.ndarray  #: (6,) Δx̂ = −Ĵ_T⁺ s̃ (the twist that takes s to s*), tolerance units
+    singular_values: np.ndarray  #: (6,) of Ĵ_T, decreasing
+    Vt: np.ndarray  #: (6, 6) right singular vectors of Ĵ_T (rows)
+
+    @classmethod
+    def of(cls, J: np.ndarray, s_tilde: np.ndarray, tol: Tolerances) -> "RemainingMotion":
+        scale = np.repeat((tol.translation, tol.rotation), 3)
+        U, S, Vt = np.linalg.svd(J * scale, full_matrices=False)
+        if len(S) < 6:  # fewer features than DOF: the missing singular values are zero
+            S, Vt = np.concatenate([S, np.zeros(6 - len(S))]), np.linalg.svd(J * scale)[2]
+        seen = S > NULL_SPACE_RCOND * S[0] if len(S) and S[0] > 0 else np.zeros(6, bool)
+        k = int(seen.sum())
+        dx = -Vt[:k].T @ ((U[:, :k].T @ s_tilde) / S[:k])
+        return cls(dx, S, Vt)
+
+    @property
+    def size(self) -> float:
+        return float(max(math.sqrt(self.dx[:3] @ self.dx[:3]), math.sqrt(self.dx[3:] @ self.dx[3:])))
+
+    @property
+    def null_space(self) -> np.ndarray:
+        """(k, 6): an orthonormal basis (rows) of Ĵ_T's numerical null space, in tolerance units."""
+        S = self.singular_values
+        return self.Vt[~(S > NULL_SPACE_RCOND * S[0])] if S[0] > 0 else self.Vt
 
 
 @dataclass
@@ -189,7 +249,9 @@ def simulate(sc: Scenario, on_step=None) -> Run:
     steps = sc.steps
     log = RunLog.allocate(min(steps, LOG_CHUNK), n, len(s_star), 0 if q is None else len(q), plant.nv)
     best = np.empty(log.capacity)  # best ‖s̃‖ so far, for the stall test
+    best_motion = np.empty(log.capacity)  # best size of the estimated remaining motion Ĵ⁺s̃ so far, likewise
     window = max(1, int(round(tol.stall_window / dt)))
+    stride = max(1, window // 50)  # Ĵ⁺s̃ is sampled 50 times per stall window until ‖s̃‖ < tol.features, then every step
     outcome, message = "timeout", f"time limit {sc.t_max:g} s reached"
     perception = Perception(sc, estimator, s_star)
     space_in_view, k_view = space, 0
@@ -201,6 +263,7 @@ def simulate(sc: Scenario, on_step=None) -> Run:
         if k == log.capacity:
             log = log.grown(min(steps, 2 * k))
             best = np.concatenate([best, np.empty(log.capacity - k)])
+            best_motion = np.concatenate([best_motion, np.empty(log.capacity - k)])
         f = plant.f
         try:
             obs = perception.view(k, plant, log.twist, log.f_rate)
@@ -238,12 +301,21 @@ def simulate(sc: Scenario, on_step=None) -> Run:
             space_in_view, k_view = obs.space, k
         best[k] = err if k == k_view else min(err, best[k - 1])
         if not noisy:  # under noise ‖s̃‖ has a floor: the run goes to its time limit, then its steady state is judged
-            if err < tol.features:
-                outcome, message = _judge_pose(plant.X_WC, sc.X_goal, tol, k * dt)
-                break
-            if k - k_view >= window and best[k] > 0.99 * best[k - window]:
+            if err < tol.features or (k - k_view) % stride == 0:  # the stop test (see Tolerances)
+                motion = RemainingMotion.of(J, s_tilde, tol)
+                best_motion[k] = motion.size if k == k_view else min(motion.size, best_motion[k - 1])
+                if err < tol.features and motion.size < tol.stop_fraction:
+                    verdict = _judge_pose(plant.X_WC, sc.X_goal, tol, k * dt, motion)
+                    if verdict is not None:  # None: Ĵ underestimated a seen error, the servo goes on
+                        outcome, message = verdict
+                        break
+            else:
+                best_motion[k] = best_motion[k - 1]
+            if (k - k_view >= window and best[k] > 0.99 * best[k - window]
+                    and best_motion[k] > 0.99 * best_motion[k - window]):
                 outcome = "stall"
-                message = (f"t = {k * dt:.2f} s: ‖s̃‖ = {err:.3g} has not improved by 1 % in {tol.stall_window:g} s "
+                message = (f"t = {k * dt:.2f} s: neither ‖s̃‖ = {err:.3g} nor the estimated remaining motion "
+                           f"({best_motion[k]:.3g} × the pose tolerance) has improved by 1 % in {tol.stall_window:g} s "
                            f"(‖Ĵᵀs̃‖ = {log.gradient[k]:.3g})")
                 break
         if on_step is not None:
@@ -296,10 +368,51 @@ def _judge_steady(log: RunLog, sc: Scenario) -> tuple[str, str]:
     return "not-settled", f"with noisy sensing, {figures}: above the tolerance"
 
 
-def _judge_pose(X_WC: np.ndarray, X_goal: np.ndarray, tol: Tolerances, t: float) -> tuple[str, str]:
+def _judge_pose(X_WC: np.ndarray, X_goal: np.ndarray, tol: Tolerances, t: float,
+                motion: RemainingMotion | None = None) -> tuple[str, str] | None:
+    """The stop test passed at time t: converged if the true pose is within tolerance; else pose-mismatch
+    if the error that keeps it out of tolerance lies in the numerical null space of the servo's Ĵ (the
+    features cannot see it), else None (Ĵ underestimated a seen error: the servo goes on). Without
+    ``motion`` any error outside tolerance is a pose-mismatch."""
     e = pose_error(X_WC, X_goal)
     dt_max, angle = float(np.abs(e["translation"]).max()), e["angle"]
     if dt_max <= tol.translation and angle <= tol.rotation:
         return "converged", f"converged at t = {t:.2f} s"
-    return "pose-mismatch", (f"features converged at t = {t:.2f} s but the camera pose did not: translation "
-                             f"error {dt_max * 1e3:.3g} mm, rotation error {angle:.3g} rad (yaw {e['yaw']:.3g} rad)")
+    text = (f"features converged at t = {t:.2f} s but the camera pose did not: translation "
+            f"error {dt_max * 1e3:.3g} mm, rotation error {angle:.3g} rad (yaw {e['yaw']:.3g} rad)")
+    if motion is None:
+        return "pose-mismatch", text
+    unseen, seen = unseen_error(X_WC, X_goal, tol, motion)
+    if np.linalg.norm(seen[:3]) > 1.0 or np.linalg.norm(seen[3:]) > 1.0:
+        return None
+    return "pose-mismatch", f"{text}; the features cannot see {describe_direction(unseen, tol)}"
+
+
+def unseen_error(X_WC: np.ndarray, X_goal: np.ndarray, tol: Tolerances,
+                 motion: RemainingMotion) -> tuple[np.ndarray, np.ndarray]:
+    """The pose error as a camera-frame twist (the goal's position in the camera frame, and the rotation
+    vector of the goal's orientation) in tolerance units, split into its part in Ĵ's numerical null space
+    and the rest: (unseen, seen)."""
+    X = np.linalg.solve(X_WC, X_goal)
+    e = np.concatenate([X[:3, 3] / tol.translation, pin.log3(X[:3, :3]) / tol.rotation])
+    N = motion.null_space
+    unseen = N.T @ (N @ e)
+    return unseen, e - unseen
+
+
+_AXES = ("the camera's x axis", "the camera's y axis", "the optical axis")
+
+
+def describe_direction(twist: np.ndarray, tol: Tolerances) -> str:
+    """Name the dominant part of a camera-frame twist in tolerance units: "rotation about the optical
+    axis (0.3 rad)", "translation along the camera's x axis (1.2 mm)", or an axis in camera coordinates."""
+    v, w = twist[:3] * tol.translation, twist[3:] * tol.rotation
+    rotation = np.linalg.norm(twist[3:]) >= np.linalg.norm(twist[:3])
+    a = w if rotation else v
+    size = float(np.linalg.norm(a))
+    if size == 0.0:
+        return "no error"
+    u = a / size
+    i = int(np.argmax(np.abs(u)))
+    axis = _AXES[i] if abs(u[i]) > 0.99 else f"the axis ({u[0]:.2f}, {u[1]:.2f}, {u[2]:.2f}) of the camera frame"
+    return f"rotation about {axis} ({size:.3g} rad)" if rotation else f"translation along {axis} ({size * 1e3:.3g} mm)"
