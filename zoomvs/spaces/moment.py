@@ -7,15 +7,34 @@ rotation about the optical axis.
 
 Differential: dS = (1/n) Σ_j (dp_j p_jᵀ + p_j dp_jᵀ), Y = T⁻¹ dS T⁻ᵀ, X = T⁻¹ dT = upper triangle of Y
 with its diagonal halved, dq_i = −X q_i + T⁻¹ dp_i.
+
+The half turn. (1/n) Σ q_i q_iᵀ = T⁻¹ S T⁻ᵀ = I: the normalized points are centred and white, so
+‖s‖² = 2n at every pose and s lies on a sphere. A half turn of the camera about its optical axis maps
+(x, y) → (−x, −y), T_m → diag(−1, −1, 1) T_m diag(−1, −1, 1) and q_i → −q_i: s = −s*, the antipode of
+the goal, where Ĵᵀ s̃ = 2 Ĵᵀ s = 0 (s is normal to the sphere). The pure moment space stalls there.
+
+``with_angle`` appends the orientation of the normalized points relative to those of the desired image,
+r_i = q*_i (the ``reference``, a constant of the space like the three-point space's reference indices):
+with z_i = q_ix + i q_iy and ρ_i = r_ix + i r_iy, C = A + iB = Σ_i ρ̄_i z_i and φ = arg C, the angle of the
+rotation that best aligns r with q (Procrustes). φ(q*) = 0; a rotation of the normalized points by β gives
+β, a half turn π, and the wrapped error ±π has a non-zero gradient there. Built from q and q* only, φ is
+as K-invariant as q (zoom, aspect ratio, skew, principal point; the desired image may be at another zoom).
+dφ = (A dB − B dA) / |C|² with ∂A/∂q_i = (r_ix, r_iy), ∂B/∂q_i = (−r_iy, r_ix). When q is a rotation of r,
+∂φ/∂q = (J₂ q) / (2n) (J₂ the quarter turn): φ reads only the rotational component of dq, so a
+least-squares step corrects φ by turning about the optical axis rather than by translating to deform the
+image (an angle that reads the image's own shape, e.g. arg Σ |z_i|² z_i, is 8× more sensitive to the
+perspective deformation of a translation than to a turn on the paper's target, and pseudo-inverse steps
+on it drive the camera out of range).
 """
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import numpy as np
 
-from ..errors import GeometryError
+from ..errors import ConfigError, GeometryError
 from .base import FeatureSpace
 
 _UPPER_HALF_DIAG = np.triu(np.ones((3, 3))) - 0.5 * np.eye(3)
@@ -40,17 +59,51 @@ def reversed_cholesky(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return T, T_inv
 
 
+def normalized_points(p: np.ndarray) -> np.ndarray:
+    """The two informative entries of q_i = T⁻¹ p_i (n×2)."""
+    _, T_inv = reversed_cholesky(p.T @ p / len(p))
+    return p @ T_inv[:2].T
+
+
 class MomentSpace(FeatureSpace):
+    """Parameters: ``with_angle`` (append φ, the orientation of the normalized points relative to the
+    ``reference`` image's: the desired image p*, required with the angle), ``angle_weight`` (φ's weight)."""
+
     name = "moment"
+
+    def __init__(self, with_angle: bool = False, angle_weight: float = 1.0, reference: np.ndarray | None = None) -> None:
+        self.with_angle = with_angle
+        self.angle_weight = angle_weight
+        self.reference = None
+        if with_angle:
+            if reference is None:
+                raise ConfigError("moment space: the orientation angle needs the desired image as its reference")
+            self.validate(reference, "desired")
+            self.reference = normalized_points(reference)
+            self.name = "moment-angle"
 
     def validate(self, p: np.ndarray, image: str) -> None:
         if len(p) < 3:
             raise GeometryError(f"moment space: needs at least 3 points in the {image} image (got {len(p)})")
+        if self.reference is not None and len(p) != len(self.reference):
+            raise GeometryError(f"{self.name} space: {len(p)} points in the {image} image but {len(self.reference)} "
+                                f"in its reference (the desired image)")
         reversed_cholesky(p.T @ p / len(p))
 
+    def _angle(self, q: np.ndarray) -> tuple[float, float, float]:
+        """(φ, A, B) with A + iB = C = Σ ρ̄_i z_i."""
+        r = self.reference
+        A = float(r[:, 0].dot(q[:, 0]) + r[:, 1].dot(q[:, 1]))
+        B = float(r[:, 0].dot(q[:, 1]) - r[:, 1].dot(q[:, 0]))
+        return math.atan2(B, A), A, B
+
     def features(self, p: np.ndarray) -> np.ndarray:
-        _, T_inv = reversed_cholesky(p.T @ p / len(p))
-        return (p @ T_inv[:2].T).ravel()
+        q = normalized_points(p)
+        if not self.with_angle:
+            return q.ravel()
+        phi = self._angle(q)[0]
+        c, s = math.cos(phi), math.sin(phi)
+        return np.append(q.dot(((c, -s), (s, c))).ravel(), self.angle_weight * phi)  # q̂_i = R(−φ) q_i, φ
 
     def sensitivity(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = len(p)
@@ -64,7 +117,32 @@ class MomentSpace(FeatureSpace):
         D = neg_X.reshape(4 * n, 3).dot(q.T).reshape(n, 2, 2, n)
         diagonal = np.arange(n)
         D[diagonal, :, :, diagonal] += t[:2].T
-        return q[:, :2].ravel(), D.transpose(3, 2, 0, 1).reshape(2 * n, 2 * n)
+        D = D.transpose(3, 2, 0, 1).reshape(2 * n, 2 * n)
+        if not self.with_angle:
+            return q[:, :2].ravel(), D
+        phi, A, B = self._angle(q)
+        scale = 1.0 / (A * A + B * B)
+        r = self.reference
+        row = np.empty((n, 2))  # ∂φ/∂q_i = (A (−r_iy, r_ix) − B (r_ix, r_iy)) / |C|²
+        row[:, 0] = (-A * scale) * r[:, 1] - (B * scale) * r[:, 0]
+        row[:, 1] = (A * scale) * r[:, 0] - (B * scale) * r[:, 1]
+        D_phi = row.ravel().dot(D)
+        c, s = math.cos(phi), math.sin(phi)
+        rotate_back = np.array(((c, s), (-s, c)))  # R(−φ)
+        q_hat = q[:, :2].dot(rotate_back.T)
+        # dq̂_i = R(−φ) dq_i − J₂ q̂_i dφ, J₂ q̂ = (−q̂_y, q̂_x)
+        D_out = np.empty((2 * n + 1, 2 * n))
+        np.matmul(rotate_back, D.reshape(n, 2, 2 * n), out=D_out[:-1].reshape(n, 2, 2 * n))
+        D_out[:-1] -= np.column_stack((-q_hat[:, 1], q_hat[:, 0])).reshape(2 * n, 1) * D_phi
+        D_out[-1] = self.angle_weight * D_phi
+        return np.append(q_hat.ravel(), self.angle_weight * phi), D_out
+
+    def error(self, s: np.ndarray, s_star: np.ndarray) -> np.ndarray:
+        e = s - s_star
+        if self.with_angle:
+            w = self.angle_weight
+            e[-1] = w * (math.pi - (math.pi - float(e[-1]) / w) % (2 * math.pi))  # wrap to (−π, π]
+        return e
 
 
 @lru_cache(maxsize=8)

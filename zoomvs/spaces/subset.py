@@ -2,9 +2,10 @@
 
 Points outside the image are not measured, so the controller's features are built from the visible
 points only, each subset with its own desired features s*(p*[visible]). The moment and pixel spaces use
-any subset as they are. The three-point space keeps its reference triple while all three references
-are visible; when one is lost it takes the visible triple that is best conditioned in both the desired
-and the current image (smallest max(κ(p*), κ(p)) of the normalized triangle, see
+any subset as they are (with its orientation angle, the moment space takes the desired image's visible
+points as the angle's reference). The three-point space keeps its reference triple while
+all three references are visible; when one is lost it takes the visible triple that is best conditioned
+in both the desired and the current image (smallest max(κ(p*), κ(p)) of the normalized triangle, see
 :func:`~zoomvs.spaces.three_point.normalized_condition`).
 """
 
@@ -21,7 +22,7 @@ from .pixel import PixelSpace
 from .three_point import ThreePointSpace, normalized_condition
 
 #: the fewest visible points each space can servo on (the three-point space needs a point besides its references)
-MIN_POINTS = {"three-point": 4, "three-point-angle": 4, "moment": 3, "pixel": 3}
+MIN_POINTS = {"three-point": 4, "three-point-angle": 4, "moment": 3, "moment-angle": 3, "pixel": 3}
 
 
 def restrict(space: FeatureSpace, visible: np.ndarray, p_star: np.ndarray, p: np.ndarray,
@@ -35,7 +36,9 @@ def restrict(space: FeatureSpace, visible: np.ndarray, p_star: np.ndarray, p: np
         raise GeometryError(f"{space.name} space: only {len(visible)} points are visible "
                             f"(it needs {MIN_POINTS[space.name]})")
     if isinstance(space, MomentSpace):
-        return MomentSpace()
+        if not space.with_angle:
+            return MomentSpace()
+        return MomentSpace(True, space.angle_weight, reference=p_star[visible])
     if isinstance(space, PixelSpace):
         return PixelSpace()
     position = {int(point): i for i, point in enumerate(visible)}
