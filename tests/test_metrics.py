@@ -143,7 +143,9 @@ def summarize_like(run):
     """summarize() of a real run with the retreat and time to converge of ``run`` (a synthetic log has no
     image, depths or commands to summarize)."""
     _, summary = run_experiment("paper-sim2")
-    return {**summary, "retreat_mm": retreat(run), "time_to_converge_s": time_to_converge(run)}
+    tol_t, tol_r = settle_tolerance(run)
+    return {**summary, "retreat_mm": retreat(run), "time_to_converge_s": time_to_converge(run),
+            "settle_translation_mm": tol_t * 1e3, "settle_rotation_rad": tol_r}
 
 
 def test_summarize_keeps_its_keys():
@@ -163,3 +165,8 @@ def test_on_the_lens_limit_the_qp_buys_visibility_with_retreat():
     assert 50.0 < s_qp["retreat_mm"] < 150.0 and s_qp["time_outside_image_s"] == 0.0
     assert s_law["retreat_mm"] < 1.0 and s_law["time_outside_image_s"] > 0.0
     assert s_qp["time_to_converge_s"] < s_qp["time_s"] and s_law["time_to_converge_s"] < s_law["time_s"]
+
+
+def test_the_summary_line_of_a_run_that_never_settled():
+    summary = summarize_like(_errors("panda-qp", np.full(10, 1.0)))
+    assert "time to converge – (the pose did not stay within 0.201 mm / 1 mrad to the end)" in "\n".join(summary_lines(summary, None))

@@ -212,6 +212,10 @@ def _seconds(x: float | None, unit: str = " s") -> str:
     return "–" if x is None else f"{x:.2f}{unit}"
 
 
+def _settle(summary: dict[str, Any]) -> str:
+    return f"{summary['settle_translation_mm']:.3g} mm / {summary['settle_rotation_rad'] * 1e3:g} mrad"
+
+
 def summary_lines(summary: dict[str, Any], paper: dict[str, Any] | None) -> list[str]:
     """The run summary as text lines (printed by the CLI, embedded in the report)."""
     fin, rep = summary["final"], summary["at_report_time"]
@@ -225,8 +229,9 @@ def summary_lines(summary: dict[str, Any], paper: dict[str, Any] | None) -> list
         f"{summary['steady']['translation_mm']:.4g} mm, rotation {summary['steady']['rotation_rad']:.3g} rad",
         f"final zoom      f = {fin['f_mm']:.2f} mm",
         f"retreat         {summary['retreat_mm']:.3g} mm back along the goal optical axis beyond the start and the goal; "
-        f"time to converge {_seconds(summary['time_to_converge_s'])} (pose within {summary['settle_translation_mm']:.3g} mm / "
-        f"{summary['settle_rotation_rad'] * 1e3:g} mrad from then on)",
+        + (f"time to converge {_seconds(summary['time_to_converge_s'])} (pose within {_settle(summary)} from then on)"
+           if summary["time_to_converge_s"] is not None else
+           f"time to converge – (the pose did not stay within {_settle(summary)} to the end)"),
         f"visibility      min δ = {summary['min_delta_px']:.1f} px; points outside the image for {summary['time_outside_image_s']:.2f} s "
         f"({summary['points_outside_at_start']} outside at the start); δ < δ_min for {_fmt(summary['time_outside_margin_s'])} s",
         f"depth estimate  max |Ẑ − Z| = {summary['final_depth_error_max_mm']:.3g} mm at the end ({summary['initial_depth_error_max_mm']:.3g} mm at the start)",
