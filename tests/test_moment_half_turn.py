@@ -115,3 +115,15 @@ def test_moment_angle_key_is_validated(tmp_path):
     space = load_experiment(str(path)).scenario.space
     assert space.name == "moment-angle" and space.angle_weight == 2.0
     assert load_experiment("paper-sim2-moment").scenario.space.name == "moment"  # the plain space is unchanged
+
+
+def test_shipped_half_turn_pair():
+    """paper-sim2-half-turn-moment(-angle): the paper's Sim 2 settings (adaptive depth, zoom rule) at the
+    goal position turned by π."""
+    plain, _ = _run(load_experiment("paper-sim2-half-turn-moment"))
+    assert plain.outcome == "stall", plain.message
+    run, summary = _run(load_experiment("paper-sim2-half-turn-moment-angle"))
+    assert run.outcome == "converged", run.message
+    assert run.scenario.space.name == "moment-angle"
+    assert max(summary["final"][k] for k in ("err_x_mm", "err_y_mm", "err_z_mm")) < 0.01
+    assert summary["final"]["rotation_rad"] < 1e-5

@@ -13,18 +13,22 @@ The half turn. (1/n) Σ q_i q_iᵀ = T⁻¹ S T⁻ᵀ = I: the normalized points
 (x, y) → (−x, −y), T_m → diag(−1, −1, 1) T_m diag(−1, −1, 1) and q_i → −q_i: s = −s*, the antipode of
 the goal, where Ĵᵀ s̃ = 2 Ĵᵀ s = 0 (s is normal to the sphere). The pure moment space stalls there.
 
-``with_angle`` appends the orientation of the normalized points relative to those of the desired image,
-r_i = q*_i (the ``reference``, a constant of the space like the three-point space's reference indices):
-with z_i = q_ix + i q_iy and ρ_i = r_ix + i r_iy, C = A + iB = Σ_i ρ̄_i z_i and φ = arg C, the angle of the
-rotation that best aligns r with q (Procrustes). φ(q*) = 0; a rotation of the normalized points by β gives
-β, a half turn π, and the wrapped error ±π has a non-zero gradient there. Built from q and q* only, φ is
-as K-invariant as q (zoom, aspect ratio, skew, principal point; the desired image may be at another zoom).
-dφ = (A dB − B dA) / |C|² with ∂A/∂q_i = (r_ix, r_iy), ∂B/∂q_i = (−r_iy, r_ix). When q is a rotation of r,
-∂φ/∂q = (J₂ q) / (2n) (J₂ the quarter turn): φ reads only the rotational component of dq, so a
-least-squares step corrects φ by turning about the optical axis rather than by translating to deform the
-image (an angle that reads the image's own shape, e.g. arg Σ |z_i|² z_i, is 8× more sensitive to the
-perspective deformation of a translation than to a turn on the paper's target, and pseudo-inverse steps
-on it drive the camera out of range).
+``with_angle`` (the "moment-angle" space) measures the orientation of the normalized points against
+those of the desired image, r_i = q*_i (the ``reference``, a constant of the space like the three-point
+space's reference indices): with z_i = q_ix + i q_iy, ρ_i = r_ix + i r_iy, C = A + iB = Σ_i ρ̄_i z_i,
+φ = arg C is the angle of the rotation that best aligns r with q (Procrustes). s stacks q̂_i = R(−φ) q_i,
+the normalized points turned back by φ, and φ. A turn about the optical axis rotates the normalized
+points (m → R_zᵀ m, and q → U q with U a rotation since T_m → R_zᵀ T_m Uᵀ): φ → φ + angle(U) and q̂ does
+not change — the ω_z column of q̂'s Jacobian is identically zero, the turn is all in φ (as the three-point
+space's q and θ12). A half turn gives q̂ = q*, φ = ±π, and the wrapped error has a non-zero gradient;
+q̂ · q* = |C| ≥ 0, so q̂ never reaches the antipode. q̂ and φ are built from q and q* only, so they are as
+K-invariant as q: zoom, aspect ratio, skew, principal point (the desired image may be at another zoom).
+Differentials: dφ = (A dB − B dA) / |C|² with ∂A/∂q_i = (r_ix, r_iy), ∂B/∂q_i = (−r_iy, r_ix) (when q is
+a rotation of r, ∂φ/∂q = J₂ q / (2n), J₂ the quarter turn: φ reads only the rotational part of dq), and
+dq̂_i = R(−φ) dq_i − J₂ q̂_i dφ. Measured on the paper's target: q + φ without the turning back (and
+an angle of the image's own shape, arg Σ |z_i|² z_i, 8× more sensitive to the perspective deformation of
+v_z than to ω_z) lets pseudo-inverse steps translate far to change φ and lose the target from half turns
+away from the goal position; q̂ + φ converges from them.
 """
 
 from __future__ import annotations
