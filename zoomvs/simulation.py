@@ -10,9 +10,11 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg import lapack
 
 from .camera import ZoomCamera
 from .control import QPError, StepInput
@@ -76,6 +78,13 @@ class Tolerances:
     stop_fraction: float = 0.1  #: the estimated remaining motion Δx̂ must be below this fraction of the pose tolerance
 
 
+@lru_cache(maxsize=8)
+def _tolerance_scale(translation: float, rotation: float) -> np.ndarray:
+    scale = np.repeat((translation, rotation), 3)
+    scale.flags.writeable = False
+    return scale
+
+
 @dataclass(frozen=True)
 class RemainingMotion:
     """The servo's estimate of the camera motion still to go, Δx̂ = Ĵ⁺ s̃, in tolerance units: Ĵ's
@@ -89,13 +98,14 @@ class RemainingMotion:
 
     @classmethod
     def of(cls, J: np.ndarray, s_tilde: np.ndarray, tol: Tolerances) -> "RemainingMotion":
-        scale = np.repeat((tol.translation, tol.rotation), 3)
-        U, S, Vt = np.linalg.svd(J * scale, full_matrices=False)
+        J_T = J * _tolerance_scale(tol.translation, tol.rotation)
+        U, S, Vt, info = lapack.dgesdd(J_T, full_matrices=len(J_T) < 6)
+        if info != 0:  # dgesdd did not converge (never seen): the slower, more careful path
+            U, S, Vt = np.linalg.svd(J_T, full_matrices=len(J_T) < 6)
         if len(S) < 6:  # fewer features than DOF: the missing singular values are zero
-            S, Vt = np.concatenate([S, np.zeros(6 - len(S))]), np.linalg.svd(J * scale)[2]
-        seen = S > NULL_SPACE_RCOND * S[0] if len(S) and S[0] > 0 else np.zeros(6, bool)
-        k = int(seen.sum())
-        dx = -Vt[:k].T @ ((U[:, :k].T @ s_tilde) / S[:k])
+            S = np.concatenate([S, np.zeros(6 - len(S))])
+        k = int(np.count_nonzero(S > NULL_SPACE_RCOND * S[0])) if S[0] > 0 else 0
+        dx = -(s_tilde.dot(U[:, :k]) / S[:k]).dot(Vt[:k])
         return cls(dx, S, Vt)
 
     @property
