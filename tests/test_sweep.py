@@ -212,10 +212,26 @@ def test_sweep_rows_and_table_carry_retreat_and_time_to_converge(tmp_path):
     rows = [{**base, "variant": "a", "start": i, "time_s": 40.0 + i, "retreat_mm": float(back), "time_to_converge_s": settle}
             for i, (back, settle) in enumerate([(0, 10.0), (2, 20.0), (4, None), (6, 30.0), (8, 40.0)])]
     rows[2].update(success=False, outcome="stall")
-    rows.append({**base, "variant": "b", "start": 0, "time_s": 41.0})  # a row stored before the columns existed
+    rows.append({**base, "variant": "b", "start": 0, "time_s": 41.0})  # a row without the new columns (a hand-made one)
     table = summary_table(rows)
     assert "| time to converge median / p95 (s) | retreat median / p95 (mm) |" in table.splitlines()[0]
     # convergence time over the 4 converged runs; time to converge over the 4 that settled; retreat over all 5
     assert table.splitlines()[2].endswith("| 42 / 43.9 | 4 | 25 / 38.5 | 4 / 7.6 |")
     assert table.splitlines()[3].endswith("| 41 / 41 | 0 | – / – | – / – |")
     assert plot_sweep(rows, tmp_path / "sweep.png").stat().st_size > 0
+
+
+def test_a_store_whose_rows_lack_the_new_columns_is_not_mixed(tmp_path, capsys):
+    path = _sweep_file(tmp_path, count=1)
+    assert main(["sweep", str(path), "--workers", "1", "--quiet", "--out", str(tmp_path / "o")]) == 0
+    store = tmp_path / "o" / "small" / "results.jsonl"
+    lines = store.read_text().splitlines()
+    header = json.loads(lines[0])
+    assert header["columns"][-2:] == ["retreat_mm", "time_to_converge_s"]
+    rows = [json.loads(line) for line in lines[1:]]
+    assert all(isinstance(r["retreat_mm"], float) and r["time_to_converge_s"] is None for r in rows)  # 1 s: not settled
+    del header["columns"]  # as written before the columns existed
+    store.write_text("\n".join([json.dumps(header), *lines[1:]]) + "\n")
+    assert main(["sweep", str(path), "--workers", "1", "--quiet", "--out", str(tmp_path / "o")]) == 2
+    assert (f"{store} was written before its rows had the columns retreat_mm, time_to_converge_s; refusing to mix "
+            f"results") in capsys.readouterr().err

@@ -68,6 +68,8 @@ COLUMNS = ("variant", "start", "seed", "success", "outcome", "message", "err_tra
            "steady_translation_mm", "steady_rotation_rad",
            "time_s", "min_delta_px", "time_outside_image_s", "time_lost_s", "time_outside_margin_s", "joint_limit_steps",
            "final_f_mm", "slack_time_s", "solver_failures", "wall_s", "same_run_as", "retreat_mm", "time_to_converge_s")
+#: the columns of a store whose header does not record them (written before retreat and time to converge)
+UNRECORDED_COLUMNS = [c for c in COLUMNS if c not in ("retreat_mm", "time_to_converge_s")]
 MAX_STARTS = 100_000  #: starts per variant at most (a larger count would only exhaust the memory while drawing them)
 
 
@@ -286,7 +288,7 @@ def dask_executor(address: str, timeout: float = 5.0) -> Executor:
 
 class ResultStore:
     """``results.jsonl``: a header line (the sweep and its fingerprint: the definition's digest, the zoomvs
-    version and the content hash of each file of the definition), then one row a line."""
+    version, the content hash of each file of the definition and the row columns), then one row a line."""
 
     def __init__(self, path: Path, sweep: Sweep) -> None:
         self.path = path
@@ -321,7 +323,7 @@ class ResultStore:
                               f"choose another --out") from None
         try:
             self._append({"sweep": sweep.name, "digest": sweep.digest, "version": sweep.version,
-                          "files": [list(f) for f in sweep.files]})
+                          "files": [list(f) for f in sweep.files], "columns": list(COLUMNS)})
         except OSError as exc:
             raise ConfigError(f"cannot write {self.path}: {exc.strerror}; choose another --out") from None
 
@@ -357,11 +359,17 @@ class ResultStore:
 
 def _difference(header: dict[str, Any], sweep: Sweep) -> str | None:
     """What differs between the definition that wrote a store (its header) and the sweep's: the zoomvs
-    version, the first file whose content changed, or else the starts (another --starts); None if nothing."""
+    version, the row columns, the first file whose content changed, or else the starts (another --starts);
+    None if nothing."""
     if "version" not in header or not isinstance(header.get("files"), list):
         return "was written by an older zoomvs, which did not record the files of its definition"
     if header["version"] != sweep.version:
         return f"was written by zoomvs {header['version']} (this is zoomvs {sweep.version})"
+    if header.get("columns") != list(COLUMNS):  # rows without a column would be left out of its figures
+        recorded = header.get("columns", UNRECORDED_COLUMNS)
+        missing = [c for c in COLUMNS if not isinstance(recorded, list) or c not in recorded]
+        return (f"was written before its rows had the columns {', '.join(missing)}" if missing
+                else "was written with other row columns")
     for (name, digest), recorded in zip(sweep.files, header["files"]):
         if not (isinstance(recorded, list) and recorded[1:] == [digest]):
             return f"was written with another version of {name}"
