@@ -6,6 +6,7 @@
 """
 
 from .base import Command, StepInput
+from .gain import AdaptiveGain, FixedGain
 from .constraints import JointLimits, LensLimits, VisibilityBarrier
 from .pseudo_inverse import PseudoInverseController, least_squares
 from .qp import QPController
@@ -14,4 +15,4 @@ from .tasks import DampingTask, FeatureTask, ZoomTask
 
 __all__ = ["Command", "StepInput", "PseudoInverseController", "least_squares", "QPController", "QPError",
            "QPProblem", "check_solvers", "solve", "FeatureTask", "ZoomTask", "DampingTask", "VisibilityBarrier",
-           "JointLimits", "LensLimits"]
+           "JointLimits", "LensLimits", "AdaptiveGain", "FixedGain"]

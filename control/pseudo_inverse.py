@@ -1,6 +1,6 @@
 """The paper's control law (eq. 14) for any actuation v_c = J_cam q̇, with the paper's zoom rule:
 
-    q̇ = −(Ĵ J_cam)⁺ (λ s̃ + s_f ḟ).
+    q̇ = −(Ĵ J_cam)⁺ (λ s̃ + s_f ḟ),   λ fixed (the paper's) or adaptive λ(‖s̃‖) (:mod:`.gain`).
 
 It is the least-squares command that makes ṡ = −λ s̃. For a full-rank Ĵ (m×6, rank 6) and a full-row-
 rank J_cam it equals J_cam⁺ v_c with the camera twist v_c = −Ĵ⁺(λ s̃ + s_f ḟ); for a free camera with
@@ -9,6 +9,7 @@ the invariant spaces and cancels the zoom's own image motion in pixel IBVS."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,6 +17,7 @@ from scipy.linalg import lapack
 
 from ..errors import ConfigError
 from .base import Command, StepInput
+from .gain import FixedGain
 
 
 def least_squares(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -27,17 +29,20 @@ def least_squares(A: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class PseudoInverseController:
-    gain: float  #: λ (1/s)
+    gain: object  #: λ (1/s), or a schedule λ(‖s̃‖) (:mod:`.gain`)
     zoom: object  #: zoom policy with next_focal_length(f, δ, dt, f_range)
     f_range: tuple[float, float]  #: lens range (m)
     name: str = "pseudo-inverse"
 
     def __post_init__(self) -> None:
-        if not self.gain > 0:
-            raise ConfigError(f"controller: gain must be positive (got {self.gain})")
+        if not callable(self.gain):
+            if not self.gain > 0:
+                raise ConfigError(f"controller: gain must be positive (got {self.gain})")
+            object.__setattr__(self, "gain", FixedGain(float(self.gain)))
 
     def command(self, inp: StepInput) -> Command:
         f_next = self.zoom.next_focal_length(inp.f, inp.delta, inp.dt, self.f_range)
         f_rate = (f_next - inp.f) / inp.dt
-        qdot = -least_squares(inp.J_s.dot(inp.J_cam), self.gain * inp.s_tilde + inp.s_f * f_rate)
+        s = inp.s_tilde
+        qdot = -least_squares(inp.J_s.dot(inp.J_cam), self.gain(math.sqrt(s.dot(s))) * s + inp.s_f * f_rate)
         return Command(qdot, f_rate)

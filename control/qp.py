@@ -2,10 +2,30 @@
 
     min  Σ tasks (feature tracking, zoom reference, damping) + ρ σ + ½ ρ₂ σ²
     s.t. visibility rows (control barrier on the δ_min margin, relaxed by σ ≥ 0),
-         joint position/velocity bounds, lens-range and zoom-rate bounds.
+         joint position/velocity bounds, lens-range and zoom-rate bounds,
+
+either as one weighted sum (``priority = "weighted"``) or with strict priorities (``"strict"``, the
+default): hard rows first, then the feature task, then the zoom reference and the damping in the freedom
+the feature task leaves. The strict form is two QPs:
+
+    stage 1:  x₁* = argmin ½‖A x + λ s̃‖² + ρ σ + ½ ρ₂ σ² + R(x)   over the hard rows,
+    stage 2:  x* = x₁* + N z,  z = argmin (zoom reference + damping)(x₁* + N z)   over the hard rows,
+
+with A = [Ĵ J_cam | f s_f] and N an orthonormal basis of the null space of A (and of the coordinates
+whose bounds are equal). Why stage 2 loses nothing of stage 1: without ε the stage-1 objective
+φ(A x, σ) = ½‖A x + λ s̃‖² + ρ σ + ½ ρ₂ σ² is strictly convex in (A x, σ), so two minimizers x, x' over the
+(convex) feasible set have A x = A x' and σ = σ' (otherwise their midpoint would be feasible and strictly
+better); the minimizers are exactly {x feasible : A x = A x₁*, σ = σ₁*} = {x₁* + N z feasible} with σ kept
+at σ₁*. Stage 2 is always feasible (z = 0 is x₁*), and A (x₁* + N z) = A x₁*: the feature task's value
+and the slack are those of stage 1 whatever stage 2 chooses. R is the damping task (μ‖q̇‖² + μ_f ζ² +
+μ_N‖N_J q̇‖², the weighted form's): it only makes stage 1 strictly convex in x so that the solvers get a
+definite Hessian. Its μ_N part acts on joint motions that leave A x alone, and its μ, μ_f parts change
+A x₁* by O(μ/s²) for a singular value s of A — the same slowing of weak directions as the weighted form.
+The damping is also stage 2's last term, at weights ≪ the zoom reference's.
 
 Building the problem and solving it are separate (:meth:`QPController.build`, :func:`solver.solve`), so
-a problem can be inspected, tested and benchmarked on its own.
+a problem can be inspected, tested and benchmarked on its own; :meth:`QPController.decode` turns a
+solution into the command.
 """
 
 from __future__ import annotations
@@ -14,11 +34,14 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
+from scipy.linalg import lapack
 
+from ..errors import ConfigError
 from .base import Command, StepInput
 from .constraints import JointLimits, LensLimits, VisibilityBarrier
 from .layout import Layout
-from .solver import QPProblem, solve
+from .solver import QPError, QPProblem, solve
+from .tasks import FeatureTask
 
 
 @lru_cache(maxsize=8)
@@ -30,27 +53,53 @@ def _box_template(nv: int, slack: bool) -> np.ndarray:
     return box
 
 
+#: singular values of A below this fraction of the largest are null-space directions (as in least_squares)
+_RANK_TOLERANCE = 1e-10
+
+
 @dataclass
 class QPController:
-    tasks: list  #: objects with contribute(H, c, inp, layout)
+    tasks: list  #: objective terms with contribute(H, c, inp, layout) and the stages (1, 2) they belong to
     lens: LensLimits
     visibility: VisibilityBarrier | None = None
     joint_limits: JointLimits | None = None
     solvers: tuple[str, ...] = ("daqp", "proxqp")
+    priority: str = "strict"  #: "strict" (lexicographic, two stages) or "weighted" (one weighted sum)
     name: str = "qp"
     _layout: Layout | None = field(default=None, repr=False)
+    _shared: tuple | None = field(default=None, repr=False)  #: (H, c) of the terms of both stages, this step
+
+    def __post_init__(self) -> None:
+        if self.priority not in ("strict", "weighted"):
+            raise ConfigError(f"qp: priority = {self.priority!r} is not allowed; allowed: strict, weighted")
 
     def layout(self, nv: int) -> Layout:
         if self._layout is None or self._layout.nv != nv:
             self._layout = Layout(nv)
         return self._layout
 
+    def _tasks(self, stage: int) -> list:
+        """The objective terms of a stage: every task when weighted; by priority when strict."""
+        if self.priority == "weighted":
+            return self.tasks
+        return [t for t in self.tasks if stage in t.stages]
+
     def build(self, inp: StepInput) -> QPProblem:
+        """The weighted problem, or stage 1 of the strict one."""
         lay = self.layout(inp.J_cam.shape[1])
         H = np.zeros((lay.nx, lay.nx))
         c = np.zeros(lay.nx)
-        for task in self.tasks:
-            task.contribute(H, c, inp, lay)
+        shared = None
+        for task in self._tasks(1):
+            if self.priority == "strict" and len(task.stages) > 1:  # kept for stage 2: computed once
+                Ht, ct = np.zeros((lay.nx, lay.nx)), np.zeros(lay.nx)
+                task.contribute(Ht, ct, inp, lay)
+                H += Ht
+                c += ct
+                shared = (Ht, ct) if shared is None else (shared[0] + Ht, shared[1] + ct)
+            else:
+                task.contribute(H, c, inp, lay)
+        self._shared = shared
         box = _box_template(lay.nv, self.visibility is not None).copy()  # rows lb, ub
         if self.joint_limits is not None and inp.q is not None:
             box[:, lay.qdot] = self.joint_limits.bounds(inp.q, inp.dt)
@@ -63,10 +112,68 @@ class QPController:
             H[lay.sigma, lay.sigma] += 1.0
         return QPProblem(H, c, G, h, box[0], box[1])
 
-    def command(self, inp: StepInput) -> Command:
+    def second_stage(self, problem: QPProblem, x1: np.ndarray, inp: StepInput) -> tuple[QPProblem, np.ndarray] | None:
+        """Stage 2 of the strict problem (after :meth:`build` of the same step) as a QP in z, x = x₁* + N z,
+        with N; None if A leaves no freedom."""
+        lay = self._layout
+        nz = lay.nv + 1
+        feature = next(t for t in self.tasks if isinstance(t, FeatureTask))
+        A = feature.matrix(inp, lay)
+        fixed = np.flatnonzero(problem.lb[:nz] == problem.ub[:nz])
+        if len(fixed):
+            A = np.vstack((A, np.eye(nz)[fixed]))
+        if A.shape[0] < nz:
+            A = np.vstack((A, np.zeros((nz - A.shape[0], nz))))
+        sv, Vt = lapack.dgesdd(A, compute_uv=1, full_matrices=0)[1:3]  # Vt: nz × nz
+        rank = int(np.count_nonzero(sv > _RANK_TOLERANCE * sv[0])) if sv[0] > 0 else 0
+        if rank >= nz:
+            return None
+        N = Vt[rank:].T  # nz × k, orthonormal
+        if self._shared is not None:
+            H2, c2 = self._shared[0].copy(), self._shared[1].copy()
+        else:
+            H2, c2 = np.zeros((lay.nx, lay.nx)), np.zeros(lay.nx)
+        for task in self._tasks(2):
+            if 1 not in task.stages:
+                task.contribute(H2, c2, inp, lay)
+        HN = H2[:nz, :nz].dot(N)
+        P = N.T.dot(HN)
+        q = HN.T.dot(x1[:nz]) + N.T.dot(c2[:nz] + H2[:nz, nz:].dot(x1[nz:]))
+        x1z = x1[:nz]
+        lb, ub = problem.lb[:nz], problem.ub[:nz]
+        upper, lower = np.isfinite(ub), np.isfinite(lb)
+        upper[fixed] = lower[fixed] = False  # N keeps them
+        rows, rhs = [N[upper], -N[lower]], [ub[upper] - x1z[upper], x1z[lower] - lb[lower]]
+        if problem.G is not None:
+            rows.append(problem.G[:, :nz].dot(N))
+            rhs.append(problem.h - problem.G.dot(x1))
+        G = np.concatenate(rows)
+        h = np.concatenate(rhs)
+        np.maximum(h, 0.0, out=h)  # x₁* meets the rows to the solver's tolerance: z = 0 is feasible
+        return QPProblem(P, q, G, h, None, None), N
+
+    def solve(self, inp: StepInput) -> tuple[QPProblem, np.ndarray, str, int, float]:
+        """(stage-1 or weighted problem, x, solver, solvers failed, solve time)."""
         problem = self.build(inp)
         x, solver, failures, elapsed = solve(problem, self.solvers)
-        lay = self._layout
+        if self.priority == "strict":
+            stage = self.second_stage(problem, x, inp)
+            if stage is not None:
+                problem2, N = stage
+                try:
+                    z, _, failures2, elapsed2 = solve(problem2, self.solvers)
+                except QPError:  # x₁* is a valid answer: only the secondary objectives are lost this step
+                    failures2, elapsed2, z = len(self.solvers), 0.0, None
+                failures += failures2
+                elapsed += elapsed2
+                if z is not None:
+                    x = x.copy()
+                    x[:N.shape[0]] += N.dot(z)
+        return problem, x, solver, failures, elapsed
+
+    def decode(self, x: np.ndarray, inp: StepInput, problem: QPProblem) -> Command:
+        """The command of a solution x over [q̇, ζ, σ], with the diagnostics read from its problem."""
+        lay = self.layout(inp.J_cam.shape[1])
         active_rows = 0
         if problem.G is not None:
             active_rows = int(np.count_nonzero(problem.h - problem.G.dot(x) < 1e-7 * (1.0 + np.abs(problem.h))))
@@ -75,5 +182,11 @@ class QPController:
                     for xi, lo, hi in zip(xs, problem.lb.tolist(), problem.ub.tolist())]
         joints_at_bound = sum(at_bound[lay.qdot]) if self.joint_limits is not None else 0
         return Command(qdot=x[lay.qdot].copy(), f_rate=xs[lay.zeta] * inp.f, slack=xs[lay.sigma],
-                       solve_time=elapsed, active_rows=active_rows, limits_active=joints_at_bound,
-                       zoom_limited=at_bound[lay.zeta], solver_failures=failures, solver=solver)
+                       active_rows=active_rows, limits_active=joints_at_bound, zoom_limited=at_bound[lay.zeta])
+
+    def command(self, inp: StepInput) -> Command:
+        problem, x, solver, failures, elapsed = self.solve(inp)
+        cmd = self.decode(x, inp, problem)
+        cmd.solve_time, cmd.solver_failures, cmd.solver = elapsed, failures, solver
+        return cmd
+

@@ -39,7 +39,9 @@ class QPProblem(qpsolvers.Problem):
     def violation(self, x: np.ndarray) -> float:
         """Largest violation of G x ≤ h and lb ≤ x ≤ ub, in the rows' own units (0 if none)."""
         xs = x.tolist()
-        worst = max(0.0, max(map(operator.sub, self.lb.tolist(), xs)), max(map(operator.sub, xs, self.ub.tolist())))
+        worst = 0.0
+        if self.lb is not None:
+            worst = max(worst, max(map(operator.sub, self.lb.tolist(), xs)), max(map(operator.sub, xs, self.ub.tolist())))
         if self.G is not None:
             worst = max(worst, max(map(operator.sub, self.G.dot(x).tolist(), self.h.tolist())))
         return float(worst)

@@ -3,6 +3,7 @@ the manner of pink's tasks); weights are relative."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -11,6 +12,7 @@ from scipy.linalg import lapack
 
 from ..errors import ConfigError
 from .base import StepInput
+from .gain import FixedGain
 from .layout import Layout
 
 _SINGULARITY_DAMPING = 1e-9 * np.eye(6)  #: added to J_cam J_camᵀ (6×6)
@@ -18,21 +20,31 @@ _SINGULARITY_DAMPING = 1e-9 * np.eye(6)  #: added to J_cam J_camᵀ (6×6)
 
 @dataclass(frozen=True)
 class FeatureTask:
-    """½ w ‖Ĵ J_cam q̇ + f s_f ζ + λ s̃‖²: track ṡ = −λ s̃ in the feature (invariant) space."""
+    """½ w ‖A x + λ(‖s̃‖) s̃‖², A = [Ĵ J_cam | f s_f] over (q̇, ζ): track ṡ = −λ s̃ in the feature (invariant)
+    space. ``gain`` is λ (a number: fixed) or a schedule λ(‖s̃‖) (:mod:`.gain`). Under strict priorities only
+    the hard rows come before it."""
 
-    gain: float = 0.3  #: λ (1/s)
+    gain: object = 0.3  #: λ (1/s) or a callable λ(‖s̃‖)
     weight: float = 1.0
+    stages: tuple[int, ...] = (1,)  #: strict priorities: the task of stage 1
 
     def __post_init__(self) -> None:
-        if not self.gain > 0:
-            raise ConfigError(f"qp: gain must be positive (got {self.gain})")
+        if not callable(self.gain):
+            if not self.gain > 0:
+                raise ConfigError(f"qp: gain must be positive (got {self.gain})")
+            object.__setattr__(self, "gain", FixedGain(float(self.gain)))
+
+    def matrix(self, inp: StepInput, lay: Layout) -> np.ndarray:
+        """A = [Ĵ J_cam | f s_f] (m × (nv + 1)): the task's Jacobian over (q̇, ζ)."""
+        return np.column_stack((inp.J_s.dot(inp.J_cam), inp.s_f * inp.f))
 
     def contribute(self, H: np.ndarray, c: np.ndarray, inp: StepInput, lay: Layout) -> None:
         nz = lay.nv + 1
-        At = np.empty((nz + 1, len(inp.s_tilde)))  # rows: A = [Ĵ J_cam | f s_f] transposed, then λ s̃
+        s = inp.s_tilde
+        At = np.empty((nz + 1, len(s)))  # rows: A = [Ĵ J_cam | f s_f] transposed, then λ s̃
         inp.J_cam.T.dot(inp.J_s.T, out=At[:lay.nv])
         np.multiply(inp.s_f, inp.f, out=At[lay.nv])
-        np.multiply(inp.s_tilde, self.gain, out=At[nz])
+        np.multiply(s, self.gain(math.sqrt(s.dot(s))), out=At[nz])
         M = At[:nz].dot(At.T)  # [AᵀA | Aᵀλs̃], b = −λ s̃
         if self.weight != 1.0:
             M *= self.weight
@@ -43,20 +55,33 @@ class FeatureTask:
 @dataclass(frozen=True)
 class ZoomTask:
     """½ w (ζ − ζ_ref)². ``reference = "rule"``: ζ_ref is the paper's region rule on δ (−ρ_out, 0 or ρ_in);
-    ``"resolution"``: ζ_ref = ρ_in always, so the camera zooms in as far as the visibility rows allow."""
+    ``"resolution"``: zoom in (ζ_ref = ρ_in) while δ > δ_min + band, else the rule's rate (hold, or zoom out
+    below δ_min): the camera zooms in as far as the image allows but never consumes the last ``band``
+    pixels above δ_min, which the servo keeps to turn and translate without pressing on the visibility
+    rows (a zoom that had eaten the whole margin left the feature task boxed in by the barrier).
+    Under strict priorities it uses only the freedom the feature task leaves."""
 
-    rule: object  #: a ZoomRule (log_rate(δ), rho_in)
+    rule: object  #: a ZoomRule (log_rate(δ), rho_in, margins.delta_min)
     reference: str = "rule"
     weight: float = 1.0
+    band: float = 20.0  #: px above δ_min that a resolution-seeking zoom-in may not consume
+    stages: tuple[int, ...] = (2,)  #: strict priorities: in the freedom stage 1 leaves
 
     def __post_init__(self) -> None:
         if self.reference not in ("rule", "resolution"):
             raise ConfigError(f"qp: zoom_reference = {self.reference!r} is not allowed; allowed: rule, resolution")
+        if not (math.isfinite(self.band) and self.band >= 0):
+            raise ConfigError(f"qp: zoom_band must be a non-negative finite number (got {self.band})")
+
+    def reference_rate(self, delta: float) -> float:
+        """ζ_ref (1/s) for the margin δ."""
+        if self.reference == "resolution" and delta > self.rule.margins.delta_min + self.band:
+            return self.rule.rho_in
+        return self.rule.log_rate(delta)
 
     def contribute(self, H: np.ndarray, c: np.ndarray, inp: StepInput, lay: Layout) -> None:
-        zeta_ref = self.rule.log_rate(inp.delta) if self.reference == "rule" else self.rule.rho_in
         H[lay.zeta, lay.zeta] += self.weight
-        c[lay.zeta] -= self.weight * zeta_ref
+        c[lay.zeta] -= self.weight * self.reference_rate(inp.delta)
 
 
 @dataclass(frozen=True)
@@ -69,6 +94,9 @@ class DampingTask:
     mu: float = 1e-6
     mu_zoom: float = 1e-6
     mu_null: float = 1e-2
+    #: strict priorities: stage 1's regularization (a definite Hessian; μ_N only acts on joint motions
+    #: that leave A x alone) and stage 2's last term, at weights ≪ the zoom reference's
+    stages: tuple[int, ...] = (1, 2)
 
     def contribute(self, H: np.ndarray, c: np.ndarray, inp: StepInput, lay: Layout) -> None:
         J = inp.J_cam

@@ -128,4 +128,6 @@ def test_fallback_solver_is_recorded(monkeypatch):
 
     monkeypatch.setattr(solver_module.qpsolvers, "solve_problem", failing_daqp)
     cmd = controller.command(inp)
+    assert cmd.solver == "proxqp" and cmd.solver_failures == 2  # strict priorities: daqp failed in both stages
+    cmd = dataclasses.replace(controller, priority="weighted").command(inp)
     assert cmd.solver == "proxqp" and cmd.solver_failures == 1

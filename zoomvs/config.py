@@ -17,7 +17,8 @@ import numpy as np
 from .camera import ZoomCamera
 from . import catalog
 from .arm import ArmPlant
-from .control import (DampingTask, FeatureTask, JointLimits, LensLimits, PseudoInverseController, QPController,
+from .control import (AdaptiveGain, DampingTask, FeatureTask, FixedGain, JointLimits, LensLimits,
+                      PseudoInverseController, QPController,
                       VisibilityBarrier, ZoomTask, check_solvers)
 from .plant import FreeCameraPlant
 from .robot import Robot, load_robot, solve_ik
@@ -87,7 +88,11 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[Any, str], Any], Any]]] = {
     "zoom": {"policy": (choice(ZOOM_NAMES), "rule"), "delta_min": (number(), 40.0),
              "delta_max": (number(), 100.0), "rho_out": (number(non_negative=True), 0.5),
              "rho_in": (number(non_negative=True), 0.1)},
-    "controller": {"law": (choice(CONTROLLER_NAMES), "pseudo-inverse"), "gain": (number(positive=True), 0.3),
+    "controller": {"law": (choice(CONTROLLER_NAMES), "pseudo-inverse"),
+                   # gain: a fixed λ (the paper's); without it, the adaptive λ(‖s̃‖) of gain_zero/infinity/slope
+                   "gain": (number(positive=True), None), "gain_zero": (number(positive=True), 4.0),
+                   "gain_infinity": (number(positive=True), 0.5), "gain_slope": (number(positive=True), 20.0),
+                   "priority": (choice(("strict", "weighted")), "strict"), "zoom_band": (number(non_negative=True), 20.0),
                    "feature_weight": (number(positive=True), 1.0),
                    "zoom_reference": (choice(("rule", "resolution")), "rule"),
                    "zoom_weight": (number(non_negative=True), 1e-4), "damping": (number(positive=True), 1e-6),
@@ -274,14 +279,18 @@ def _plant(cfg: dict, camera: ZoomCamera, f_rate_max: float, robot: Robot | None
 
 def _controller(cfg: dict, law: str, camera: ZoomCamera, f_rate_max: float, zoom, robot: Robot | None, path: Path):
     ctl = cfg["controller"]
+    gain = _gain(ctl, path)
     if law == "pseudo-inverse":
-        return PseudoInverseController(ctl["gain"], zoom, camera.f_range)
+        return PseudoInverseController(gain, zoom, camera.f_range)
     solvers = tuple(s for s in (ctl["solver"], ctl["fallback_solver"]) if s)
     for key in ("solver", "fallback_solver"):
         check_solvers((ctl[key],) if ctl[key] else (), f"{path}: controller.{key}")
-    tasks = [FeatureTask(ctl["gain"], ctl["feature_weight"]), DampingTask(ctl["damping"], ctl["damping_zoom"], ctl["damping_null"])]
+    tasks = [FeatureTask(gain, ctl["feature_weight"]), DampingTask(ctl["damping"], ctl["damping_zoom"], ctl["damping_null"])]
     if isinstance(zoom, ZoomRule):
-        tasks.append(ZoomTask(zoom, ctl["zoom_reference"], ctl["zoom_weight"]))
+        # strict priorities: the zoom reference has stage 2 to itself but for the damping (weights ≪ 1);
+        # zoom_weight is the weighted form's trade-off against the feature task (0 switches it off in both)
+        weight = ctl["zoom_weight"] if ctl["priority"] == "weighted" else float(ctl["zoom_weight"] > 0)
+        tasks.append(ZoomTask(zoom, ctl["zoom_reference"], weight, ctl["zoom_band"]))
     rate = f_rate_max if isinstance(zoom, ZoomRule) else 0.0  # a fixed zoom policy pins ζ = 0
     visibility = None
     if ctl["visibility"]:
@@ -291,7 +300,17 @@ def _controller(cfg: dict, law: str, camera: ZoomCamera, f_rate_max: float, zoom
     if ctl["joint_limits"] and robot is not None:
         limits = JointLimits(robot.q_min, robot.q_max, robot.v_max, ctl["joint_limit_gain"])
     return QPController(tasks=tasks, lens=LensLimits(*camera.f_range, rate), visibility=visibility,
-                        joint_limits=limits, solvers=solvers)
+                        joint_limits=limits, solvers=solvers, priority=ctl["priority"])
+
+
+def _gain(ctl: dict, path: Path) -> FixedGain | AdaptiveGain:
+    """[controller] gain = λ is the paper's fixed gain; without it, the adaptive λ(‖s̃‖) (control.gain)."""
+    if ctl["gain"] is not None:
+        return FixedGain(ctl["gain"])
+    if ctl["gain_zero"] < ctl["gain_infinity"]:
+        raise ConfigError(f"{path}: controller.gain_zero ({ctl['gain_zero']:g}) must be at least "
+                          f"controller.gain_infinity ({ctl['gain_infinity']:g})")
+    return AdaptiveGain(ctl["gain_zero"], ctl["gain_infinity"], ctl["gain_slope"])
 
 
 def load_experiment(name_or_path: str, controller: str | None = None,

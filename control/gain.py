@@ -1,0 +1,57 @@
+"""The servo gain λ as a function of the task error ‖e‖ = ‖s̃‖ (feature units; invariant features are O(1)).
+
+:class:`AdaptiveGain` is ViSP's vpAdaptiveGain schedule
+
+    λ(‖e‖) = (λ₀ − λ∞) exp(−λ'₀ ‖e‖ / (λ₀ − λ∞)) + λ∞,
+
+so λ(0) = λ₀ (the gain near convergence), λ(∞) = λ∞ (the gain far away) and dλ/d‖e‖(0) = −λ'₀. A large
+gain far away would ask for joint rates beyond the limits and make the visibility rows bind; near the
+goal the commanded rates λ‖e‖ are small whatever λ, so a large λ₀ only shortens the exponential tail
+(the time from ‖e‖ = e₁ to the stop tolerance ε is ln(e₁/ε)/λ₀ instead of ln(e₁/ε)/λ∞).
+:class:`FixedGain` is the paper's constant λ. Both are callables ``gain(norm) -> λ``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ..errors import ConfigError
+
+
+@dataclass(frozen=True)
+class FixedGain:
+    """λ(‖e‖) = λ."""
+
+    value: float = 0.3  #: λ (1/s)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.value) and self.value > 0):
+            raise ConfigError(f"controller: gain must be a positive finite number (got {self.value})")
+
+    def __call__(self, norm: float) -> float:
+        return self.value
+
+
+@dataclass(frozen=True)
+class AdaptiveGain:
+    """λ(‖e‖) = (λ₀ − λ∞) exp(−λ'₀ ‖e‖ / (λ₀ − λ∞)) + λ∞ (ViSP's vpAdaptiveGain); λ₀ = λ∞ is a constant."""
+
+    at_zero: float = 4.0  #: λ₀ (1/s), the gain at ‖e‖ = 0
+    at_infinity: float = 0.5  #: λ∞ (1/s), the gain for a large error
+    slope_at_zero: float = 20.0  #: λ'₀ = −dλ/d‖e‖ at 0 (1/s per feature unit)
+
+    def __post_init__(self) -> None:
+        for key, value in (("gain_zero", self.at_zero), ("gain_infinity", self.at_infinity),
+                           ("gain_slope", self.slope_at_zero)):
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"controller: {key} must be a positive finite number (got {value})")
+        if self.at_zero < self.at_infinity:
+            raise ConfigError(f"controller: gain_zero ({self.at_zero:g}) must be at least gain_infinity "
+                              f"({self.at_infinity:g})")
+
+    def __call__(self, norm: float) -> float:
+        span = self.at_zero - self.at_infinity
+        if span == 0.0:
+            return self.at_infinity
+        return span * math.exp(-self.slope_at_zero * norm / span) + self.at_infinity
