@@ -39,7 +39,7 @@ OUTCOMES = {
     "not-settled": "under pixel noise, the steady-state pose error at the time limit is above tolerance",
     "stall": "neither ‖s̃‖ nor the estimated remaining motion Ĵ⁺s̃ kept decreasing, before the stop test passed "
              "(a false equilibrium of the servo)",
-    "timeout": "the time limit was reached before ‖s̃‖ reached its tolerance",
+    "timeout": "the time limit was reached before the stop test passed",
     "behind-camera": "a target point went behind the camera",
     "solver-failure": "no QP solver returned a valid command",
 }
@@ -58,9 +58,10 @@ class Tolerances:
     ``stop_fraction`` of the pose tolerance: ‖Δt̂‖ < stop_fraction · translation and ‖Δθ̂‖ < stop_fraction ·
     rotation. A feature tolerance alone is not a pose tolerance: along a weakly conditioned direction
     (translation along the optical axis in front of a nearly planar target, singular value ≈ 0.005 of Ĵ
-    against ≈ 1 for the others) ‖s̃‖ = 1e-6 still leaves 0.1 mm. The fraction 0.1 leaves a factor 10 for
-    Ĵ's own errors along its weakest direction (Δx̂ is first order and built on the estimated depths) and
-    costs about ln(10)/λ ≈ 8 s of servo where it binds; where it does not, the run stops as before.
+    against ≈ 1 for the others) ‖s̃‖ = 1e-6 can still leave 0.13 mm. The fraction 0.1 leaves a factor 10
+    for Ĵ's own errors (Δx̂ is first order and built on the estimated depths and K̂; at the stop of the
+    shipped runs the true error is 0.8–1.9 × Δx̂) and costs about ln(10)/λ ≈ 8 s of servo where it binds;
+    where it does not (Δx̂ is already that small when ‖s̃‖ < 1e-6), the run stops where it used to.
 
     When the stop test passes, the true pose is judged: within ``translation`` / ``rotation`` →
     converged; else ``pose-mismatch`` only if what keeps it out of tolerance lies in Ĵ's numerical null
@@ -68,7 +69,9 @@ class Tolerances:
     Otherwise the run was stopped too early by a wrong Ĵ and keeps servoing.
 
     The stall test fires when neither the best ‖s̃‖ nor the best estimated remaining motion improved by
-    1 % in ``stall_window`` s, so a pose still converging along a weak direction is not a stall."""
+    1 % in ``stall_window`` s, so a pose still converging along a weak direction (where ‖s̃‖ hardly
+    changes but Δx̂, which weighs that direction by 1/σ, does) is not a stall. Until ‖s̃‖ < ``features``
+    Δx̂ is evaluated 50 times per stall window, then at every step."""
 
     features: float = 1e-6  #: ‖s − s*‖ below which the run may stop
     translation: float = 1e-4  #: m, largest axis of the pose error for success
@@ -100,8 +103,10 @@ class RemainingMotion:
     def of(cls, J: np.ndarray, s_tilde: np.ndarray, tol: Tolerances) -> "RemainingMotion":
         J_T = J * _tolerance_scale(tol.translation, tol.rotation)
         U, S, Vt, info = lapack.dgesdd(J_T, full_matrices=len(J_T) < 6)
-        if info != 0:  # dgesdd did not converge (never seen): the slower, more careful path
-            U, S, Vt = np.linalg.svd(J_T, full_matrices=len(J_T) < 6)
+        if info != 0:  # the divide-and-conquer SVD did not converge (never seen): the QR-iteration driver
+            U, S, Vt, info = lapack.dgesvd(J_T, full_matrices=len(J_T) < 6)
+            if info != 0:
+                raise np.linalg.LinAlgError(f"SVD of the feature Jacobian did not converge (LAPACK info {info})")
         if len(S) < 6:  # fewer features than DOF: the missing singular values are zero
             S = np.concatenate([S, np.zeros(6 - len(S))])
         k = int(np.count_nonzero(S > NULL_SPACE_RCOND * S[0])) if S[0] > 0 else 0
