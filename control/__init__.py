@@ -2,11 +2,14 @@
 
 - :class:`PseudoInverseController`: the paper's law q̇ = −(Ĵ J_cam)⁺ λ s̃ with the paper's zoom rule;
 - :class:`QPController`: the zoom-visibility QP over [q̇, ζ = ḟ/f, σ], composed of tasks
-  (:mod:`.tasks`), constraint families (:mod:`.constraints`) and a checked solve (:mod:`.solver`).
+  (:mod:`.tasks`), constraint families (:mod:`.constraints`), both through the contracts of
+  :mod:`.contract`, and a checked solve (:mod:`.solver`); strict priorities by default (two stages);
+- :mod:`.gain`: the servo gain, fixed or adaptive λ(‖s̃‖), for both laws.
 """
 
 from .base import Command, StepInput
 from .gain import AdaptiveGain, FixedGain
+from .contract import Constraint, Objective
 from .constraints import JointLimits, LensLimits, VisibilityBarrier
 from .pseudo_inverse import PseudoInverseController, least_squares
 from .qp import QPController
@@ -15,4 +18,4 @@ from .tasks import DampingTask, FeatureTask, ZoomTask
 
 __all__ = ["Command", "StepInput", "PseudoInverseController", "least_squares", "QPController", "QPError",
            "QPProblem", "check_solvers", "solve", "FeatureTask", "ZoomTask", "DampingTask", "VisibilityBarrier",
-           "JointLimits", "LensLimits", "AdaptiveGain", "FixedGain"]
+           "JointLimits", "LensLimits", "AdaptiveGain", "FixedGain", "Objective", "Constraint"]

@@ -1,5 +1,6 @@
-"""QP constraint families: visibility rows (control-barrier form, with the slack σ) and the bounds of the
-joints and of the lens. Each can be left out of a controller (the ablations do)."""
+"""QP constraint families (:class:`.contract.Constraint`): visibility rows (control-barrier form, with the
+slack σ it owns and its cost, an :class:`.contract.Objective` of stage 1) and the bounds of the joints and
+of the lens. Each can be left out of a controller (the ablations do)."""
 
 from __future__ import annotations
 
@@ -53,13 +54,10 @@ class VisibilityBarrier:
             raise ConfigError(f"qp: visibility_alpha must be positive (got {self.alpha})")
         d = self.delta_min + self.buffer
         offsets = np.array(((-d, -d), (self.width - d, self.height - d)))
-        object.__setattr__(self, "_offsets", offsets)
         object.__setattr__(self, "_alpha_signs", self.alpha * _SIDE_SIGNS)
         object.__setattr__(self, "_alpha_offsets", self.alpha * offsets)
 
-    def margins(self, p: np.ndarray) -> np.ndarray:
-        """h of every (point, side), ordered (u − δ, v − δ, W − δ − u, H − δ − v) per point (4n,)."""
-        return _affine_margins(p, _SIDE_SIGNS, self._offsets)
+    stages = (1,)  #: the slack cost: hard rows come before every task
 
     def rows(self, inp: StepInput, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
         n = len(inp.p)
@@ -69,7 +67,12 @@ class VisibilityBarrier:
         np.multiply(inp.dp_dlnf.reshape(n, 1, 2, 1), _ROW_SIGNS, out=G[..., lay.zeta:lay.zeta + 1])
         return G.reshape(4 * n, lay.nx), _affine_margins(inp.p, self._alpha_signs, self._alpha_offsets)
 
-    def contribute(self, H: np.ndarray, c: np.ndarray, lay: Layout) -> None:
+    def constrain(self, box: np.ndarray, inp: StepInput, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
+        box[1, lay.sigma] = np.inf  # 0 ≤ σ
+        return self.rows(inp, lay)
+
+    def contribute(self, H: np.ndarray, c: np.ndarray, inp: StepInput, lay: Layout) -> None:
+        """The slack's cost ρ σ + ½ ρ₂ σ²."""
         H[lay.sigma, lay.sigma] += self.penalty_quadratic
         c[lay.sigma] += self.penalty
 
@@ -95,6 +98,10 @@ class JointLimits:
         np.maximum(b, self._floor, out=b)  # past a limit: only come back
         return np.minimum(b, self._ceiling, out=b)
 
+    def constrain(self, box: np.ndarray, inp: StepInput, lay: Layout) -> None:
+        if inp.q is not None:  # a free camera has no joints
+            box[:, lay.qdot] = self.bounds(inp.q, inp.dt)
+
 
 @dataclass(frozen=True)
 class LensLimits:
@@ -110,3 +117,6 @@ class LensLimits:
         lo = max(-rate, math.log(self.f_min / f) / dt)
         hi = min(rate, math.log(self.f_max / f) / dt)
         return min(lo, 0.0), max(hi, 0.0)
+
+    def constrain(self, box: np.ndarray, inp: StepInput, lay: Layout) -> None:
+        box[0, lay.zeta], box[1, lay.zeta] = self.bounds(inp.f, inp.dt)

@@ -45,10 +45,12 @@ from .tasks import FeatureTask
 
 
 @lru_cache(maxsize=8)
-def _box_template(nv: int, slack: bool) -> np.ndarray:
-    """(lb, ub) rows over x = [q̇, ζ, σ] before the step's bounds (ζ's are set every step): q̇ free,
-    0 ≤ σ (σ = 0 without the visibility rows); read-only."""
-    box = np.array(((-np.inf,) * nv + (np.nan, 0.0), (np.inf,) * nv + (np.nan, np.inf if slack else 0.0)))
+def _box_template(lay: Layout) -> np.ndarray:
+    """(lb, ub) rows over x before the constraint families narrow them: free, but the slack σ ∈ [0, 0]
+    (its barrier opens it to σ ≥ 0); read-only."""
+    box = np.array(((-np.inf,) * lay.nx, (np.inf,) * lay.nx))
+    if lay.slack:
+        box[:, lay.sigma] = 0.0
     box.flags.writeable = False
     return box
 
@@ -74,15 +76,26 @@ class QPController:
             raise ConfigError(f"qp: priority = {self.priority!r} is not allowed; allowed: strict, weighted")
 
     def layout(self, nv: int) -> Layout:
-        if self._layout is None or self._layout.nv != nv:
-            self._layout = Layout(nv)
+        slack = self.visibility is not None
+        if self._layout is None or self._layout.nv != nv or self._layout.slack != slack:
+            self._layout = Layout(nv, slack)
         return self._layout
+
+    @property
+    def constraints(self) -> list:
+        """The constraint families (:class:`.contract.Constraint`) in the problem."""
+        return [c for c in (self.joint_limits, self.lens, self.visibility) if c is not None]
+
+    @property
+    def objectives(self) -> list:
+        """The objective terms (:class:`.contract.Objective`): the tasks, then the barrier's slack cost."""
+        return self.tasks + ([self.visibility] if self.visibility is not None else [])
 
     def _tasks(self, stage: int) -> list:
         """The objective terms of a stage: every task when weighted; by priority when strict."""
         if self.priority == "weighted":
-            return self.tasks
-        return [t for t in self.tasks if stage in t.stages]
+            return self.objectives
+        return [t for t in self.objectives if stage in t.stages]
 
     def build(self, inp: StepInput) -> QPProblem:
         """The weighted problem, or stage 1 of the strict one."""
@@ -100,16 +113,13 @@ class QPController:
             else:
                 task.contribute(H, c, inp, lay)
         self._shared = shared
-        box = _box_template(lay.nv, self.visibility is not None).copy()  # rows lb, ub
-        if self.joint_limits is not None and inp.q is not None:
-            box[:, lay.qdot] = self.joint_limits.bounds(inp.q, inp.dt)
-        box[0, lay.zeta], box[1, lay.zeta] = self.lens.bounds(inp.f, inp.dt)
-        if self.visibility is not None:
-            G, h = self.visibility.rows(inp, lay)
-            self.visibility.contribute(H, c, lay)
-        else:
-            G = h = None
-            H[lay.sigma, lay.sigma] += 1.0
+        box = _box_template(lay).copy()  # rows lb, ub
+        rows = [r for family in self.constraints if (r := family.constrain(box, inp, lay)) is not None]
+        G = h = None
+        if len(rows) == 1:
+            G, h = rows[0]
+        elif rows:
+            G, h = np.concatenate([g for g, _ in rows]), np.concatenate([b for _, b in rows])
         return QPProblem(H, c, G, h, box[0], box[1])
 
     def second_stage(self, problem: QPProblem, x1: np.ndarray, inp: StepInput) -> tuple[QPProblem, np.ndarray] | None:
@@ -181,7 +191,7 @@ class QPController:
         at_bound = [abs(xi - lo) <= 1e-9 * (1.0 + abs(lo)) or abs(xi - hi) <= 1e-9 * (1.0 + abs(hi))
                     for xi, lo, hi in zip(xs, problem.lb.tolist(), problem.ub.tolist())]
         joints_at_bound = sum(at_bound[lay.qdot]) if self.joint_limits is not None else 0
-        return Command(qdot=x[lay.qdot].copy(), f_rate=xs[lay.zeta] * inp.f, slack=xs[lay.sigma],
+        return Command(qdot=x[lay.qdot].copy(), f_rate=xs[lay.zeta] * inp.f, slack=xs[lay.sigma] if lay.slack else 0.0,
                        active_rows=active_rows, limits_active=joints_at_bound, zoom_limited=at_bound[lay.zeta])
 
     def command(self, inp: StepInput) -> Command:

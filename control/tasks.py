@@ -1,5 +1,6 @@
-"""QP objective terms. Each adds its ½ xᵀ H x + cᵀ x to the problem in place (one concept per class, in
-the manner of pink's tasks); weights are relative."""
+"""QP objective terms (:class:`.contract.Objective`). Each adds its ½ xᵀ H x + cᵀ x to the problem in place
+(one concept per class, in the manner of pink's tasks) and names its stages under strict priorities;
+weights are relative within a stage."""
 
 from __future__ import annotations
 
@@ -101,7 +102,7 @@ class DampingTask:
     def contribute(self, H: np.ndarray, c: np.ndarray, inp: StepInput, lay: Layout) -> None:
         J = inp.J_cam
         null = self.mu_null > 0 and lay.nv > J.shape[0]
-        H += _diagonal(lay.nv, (self.mu + self.mu_null) if null else self.mu, self.mu_zoom)
+        H += _diagonal(lay.nv, lay.nx, (self.mu + self.mu_null) if null else self.mu, self.mu_zoom)
         if null:
             # μ_N N = μ_N (I − Jᵀ (J Jᵀ)⁻¹ J); a tiny damping keeps the solve defined at singularities
             JJt = J.dot(J.T)
@@ -111,8 +112,8 @@ class DampingTask:
 
 
 @lru_cache(maxsize=16)
-def _diagonal(nv: int, mu: float, mu_zoom: float) -> np.ndarray:
-    """diag(μ 1_nv, μ_f, 0) over x = [q̇, ζ, σ], built once per size and weights; read-only."""
-    D = np.diag(np.r_[np.full(nv, mu), mu_zoom, 0.0])
+def _diagonal(nv: int, nx: int, mu: float, mu_zoom: float) -> np.ndarray:
+    """diag(μ 1_nv, μ_f, 0 …) over x = [q̇, ζ, (σ)], built once per size and weights; read-only."""
+    D = np.diag(np.r_[np.full(nv, mu), mu_zoom, np.zeros(nx - nv - 1)])
     D.flags.writeable = False
     return D
