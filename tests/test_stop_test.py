@@ -12,6 +12,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from zoomvs import simulation
 from zoomvs.config import load_experiment
 from zoomvs.control import Command
 from zoomvs.errors import ConfigError
@@ -52,13 +53,21 @@ def test_a_tilted_start_converges_along_the_weak_optical_axis(tmp_path, rotvec, 
 
 
 @pytest.mark.parametrize("rotvec, position", TILTED)
-def test_a_stop_the_true_pose_refutes_is_not_a_mismatch(tmp_path, rotvec, position):
+def test_a_stop_the_true_pose_refutes_is_not_a_mismatch(tmp_path, monkeypatch, rotvec, position):
     """stop_fraction = 1: Δx̂ below the pose tolerance itself may still leave the true pose outside it (Δx̂
     is first order, on estimated depths). Such a stop is not called pose-mismatch (the error is seen by Ĵ):
     the servo goes on, to a converged pose."""
+    verdicts, judge_pose = [], simulation._judge_pose
+
+    def judge(*args, **kwargs):
+        verdicts.append(judge_pose(*args, **kwargs))
+        return verdicts[-1]
+
+    monkeypatch.setattr(simulation, "_judge_pose", judge)
     run = simulate(_tilted(tmp_path, rotvec, position, "[run]\nstop_fraction = 1.0\n"))
     assert run.outcome == "converged", run.message
     assert _axis_errors(run)[-1].max() <= 1e-4
+    assert verdicts[0] is None and verdicts[-1][0] == "converged"  # it kept servoing past a premature stop
 
 
 def test_stop_fraction_is_validated(tmp_path):
