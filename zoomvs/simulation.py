@@ -37,8 +37,8 @@ OUTCOMES = {
                      "Jacobian cannot see (its numerical null space): the features cannot see the remaining error",
     "target-lost": "too few target points were in view for the feature space",
     "not-settled": "under pixel noise, the steady-state pose error at the time limit is above tolerance",
-    "stall": "neither ‖s̃‖ nor the estimated remaining motion Ĵ⁺s̃ kept decreasing, before the stop test passed "
-             "(a false equilibrium of the servo)",
+    "stall": "‖s̃‖ stopped decreasing before the stop test passed, and either the estimated remaining motion "
+             "Ĵ⁺s̃ did too or what is left of s̃ lies outside Ĵ's range (a false equilibrium of the servo)",
     "timeout": "the time limit was reached before the stop test passed",
     "behind-camera": "a target point went behind the camera",
     "solver-failure": "no QP solver returned a valid command",
@@ -68,9 +68,11 @@ class Tolerances:
     space (singular values below :data:`NULL_SPACE_RCOND` of the largest): the features cannot see it.
     Otherwise the run was stopped too early by a wrong Ĵ and keeps servoing.
 
-    The stall test fires when neither the best ‖s̃‖ nor the best estimated remaining motion improved by
-    1 % in ``stall_window`` s, so a pose still converging along a weak direction (where ‖s̃‖ hardly
-    changes but Δx̂, which weighs that direction by 1/σ, does) is not a stall. Until ‖s̃‖ < ``features``
+    The stall test fires when the best ‖s̃‖ has not improved by 1 % in ``stall_window`` s and either the
+    best estimated remaining motion has not either, or most of s̃ (‖P s̃‖ < ½‖s̃‖, P the projector on Ĵ's
+    range) is a residual no camera motion reduces: a false equilibrium, Ĵᵀs̃ ≈ 0, into which Δx̂ itself
+    decays. So a pose still converging along a weak direction (‖s̃‖ hardly changes, Δx̂, which weighs
+    that direction by 1/σ, does, and s̃ lies in Ĵ's range) is not a stall. Until ‖s̃‖ < ``features``,
     Δx̂ is evaluated 50 times per stall window, then at every step."""
 
     features: float = 1e-6  #: ‖s − s*‖ below which the run may stop
@@ -98,6 +100,7 @@ class RemainingMotion:
     dx: np.ndarray  #: (6,) Δx̂ = −Ĵ_T⁺ s̃ (the twist that takes s to s*), tolerance units
     singular_values: np.ndarray  #: (6,) of Ĵ_T, decreasing
     Vt: np.ndarray  #: (6, 6) right singular vectors of Ĵ_T (rows)
+    reducible: float = 1.0  #: ‖P s̃‖ / ‖s̃‖, P the projector on Ĵ's range: the part of s̃ some camera motion reduces
 
     @classmethod
     def of(cls, J: np.ndarray, s_tilde: np.ndarray, tol: Tolerances) -> "RemainingMotion":
@@ -110,8 +113,9 @@ class RemainingMotion:
         if len(S) < 6:  # fewer features than DOF: the missing singular values are zero
             S = np.concatenate([S, np.zeros(6 - len(S))])
         k = int(np.count_nonzero(S > NULL_SPACE_RCOND * S[0])) if S[0] > 0 else 0
-        dx = -(s_tilde.dot(U[:, :k]) / S[:k]).dot(Vt[:k])
-        return cls(dx, S, Vt)
+        c = s_tilde.dot(U[:, :k])
+        norm = math.sqrt(s_tilde.dot(s_tilde))
+        return cls(-(c / S[:k]).dot(Vt[:k]), S, Vt, math.sqrt(c.dot(c)) / norm if norm > 0 else 1.0)
 
     @property
     def size(self) -> float:
@@ -268,6 +272,7 @@ def simulate(sc: Scenario, on_step=None) -> Run:
     window = max(1, int(round(tol.stall_window / dt)))
     stride = max(1, window // 50)  # Ĵ⁺s̃ is sampled 50 times per stall window until ‖s̃‖ < tol.features, then every step
     outcome, message = "timeout", f"time limit {sc.t_max:g} s reached"
+    reducible = 1.0  # of the latest Ĵ⁺s̃ evaluation, for the stall test
     perception = Perception(sc, estimator, s_star)
     space_in_view, k_view = space, 0
     f_min, f_max = sc.camera.f_range
@@ -319,6 +324,7 @@ def simulate(sc: Scenario, on_step=None) -> Run:
             if err < tol.features or (k - k_view) % stride == 0:  # the stop test (see Tolerances)
                 motion = RemainingMotion.of(J, s_tilde, tol)
                 best_motion[k] = motion.size if k == k_view else min(motion.size, best_motion[k - 1])
+                reducible = motion.reducible
                 if err < tol.features and motion.size < tol.stop_fraction:
                     verdict = _judge_pose(plant.X_WC, sc.X_goal, tol, k * dt, motion)
                     if verdict is not None:  # None: Ĵ underestimated a seen error, the servo goes on
@@ -327,11 +333,14 @@ def simulate(sc: Scenario, on_step=None) -> Run:
             else:
                 best_motion[k] = best_motion[k - 1]
             if (k - k_view >= window and best[k] > 0.99 * best[k - window]
-                    and best_motion[k] > 0.99 * best_motion[k - window]):
+                    and (reducible < 0.5 or best_motion[k] > 0.99 * best_motion[k - window])):
                 outcome = "stall"
-                message = (f"t = {k * dt:.2f} s: neither ‖s̃‖ = {err:.3g} nor the estimated remaining motion "
-                           f"({best_motion[k]:.3g} × the pose tolerance) has improved by 1 % in {tol.stall_window:g} s "
-                           f"(‖Ĵᵀs̃‖ = {log.gradient[k]:.3g})")
+                why = (f"and only {reducible:.0%} of it (‖P s̃‖, P the projector on Ĵ's range) is a part some camera "
+                       f"motion reduces"
+                       if reducible < 0.5 else f"nor has the estimated remaining motion ({best_motion[k]:.3g} × the "
+                       f"pose tolerance)")
+                message = (f"t = {k * dt:.2f} s: ‖s̃‖ = {err:.3g} has not improved by 1 % in {tol.stall_window:g} s, "
+                           f"{why} (‖Ĵᵀs̃‖ = {log.gradient[k]:.3g})")
                 break
         if on_step is not None:
             on_step(k, plant, obs.p_true)
