@@ -171,3 +171,14 @@ def test_the_stall_test_waits_for_a_pose_converging_along_a_weak_direction(tmp_p
     assert weak[window] > 0.2 * weak[0]  # where the old test stopped, 22 % of it was left (e^(−λ 5 s))
     assert weak[-1] < 0.05 * weak[0]  # now the servo is let to finish the weak direction (to ~0.15 mm)
     assert run.log.t[-1] > 10.0
+
+
+def test_a_false_equilibrium_is_still_a_stall_when_the_estimated_motion_decays_into_it(tmp_path):
+    """Tilted the other way, the servo settles 130 mm off the goal with ‖s̃‖ ≈ 1.1e-3 while Ĵ⁺s̃ decays
+    towards 0 (Ĵᵀs̃ → 0): most of s̃ lies outside Ĵ's range, so it is a stall as soon as ‖s̃‖ stops
+    improving (at 30.5 s), not when Ĵ⁺s̃ has settled too (65 s)."""
+    run = simulate(_tilted(tmp_path, [0.0, -0.3, 0.0], [0.0, 0.0, -0.3]))
+    assert run.outcome == "stall", run.message
+    assert run.log.t[-1] < 35.0
+    assert "is a part some camera motion reduces" in run.message
+    assert _axis_errors(run)[-1].max() > 0.05
