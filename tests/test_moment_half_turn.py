@@ -114,6 +114,9 @@ def test_moment_angle_key_is_validated(tmp_path):
     path.write_text('extends = "paper-sim2-moment"\n[features]\nmoment_angle = true\nangle_weight = 2.0\n')
     space = load_experiment(str(path)).scenario.space
     assert space.name == "moment-angle" and space.angle_weight == 2.0
+    path.write_text('extends = "paper-sim2-moment"\n[features]\nmoment_angle = true\n')
+    assert load_experiment(str(path)).scenario.space.angle_weight == 0.1  # the moment angle's own default
+    assert load_experiment("paper-sim2").scenario.space.angle_weight == 1.0  # θ12's is unchanged
     assert load_experiment("paper-sim2-moment").scenario.space.name == "moment"  # the plain space is unchanged
 
 

@@ -25,7 +25,8 @@ def _space(name):
     paper's desired image (T* = I, f* = 12 mm, a camera unlike every camera below)."""
     if name != "moment-angle":
         return make_space(name)
-    return make_space("moment", with_angle=True, reference=_image(ZoomCamera(ku=19000.0), np.eye(4), 0.012)[0])
+    return make_space("moment", with_angle=True, angle_weight=1.0,
+                      reference=_image(ZoomCamera(ku=19000.0), np.eye(4), 0.012)[0])
 
 
 @pytest.mark.parametrize("name", ALL)
@@ -219,8 +220,9 @@ def test_moment_features_lie_on_a_sphere_and_a_half_turn_is_its_antipode():
     assert np.linalg.norm(J.T @ e) < 1e-11 * np.linalg.norm(J) * np.linalg.norm(e)
     lin = linearize(oriented, p, cam.intrinsics(0.015), 0.015)
     J, e = lin.jacobian(eps), oriented.error(lin.s, oriented.features(p_star))
-    assert abs(e[-1]) == pytest.approx(np.pi)
-    assert np.linalg.norm(J.T @ e) > 0.1 * np.linalg.norm(J) * np.pi
+    w = oriented.angle_weight  # 0.1 by default
+    assert abs(e[-1]) == pytest.approx(w * np.pi)
+    assert np.linalg.norm(J.T @ e) > 0.01  # ≈ w² π |∂φ/∂ω_z| = 0.027, against 2e-13 without the angle
     step = -np.linalg.pinv(J) @ e  # the pseudo-inverse step turns about the optical axis and does not translate
     assert abs(step[5]) > 0.1 and np.abs(step[:5]).max() < 1e-6 * abs(step[5])
 
@@ -231,7 +233,7 @@ def test_orientation_angle_reads_the_rotation_of_the_normalized_points(yaw):
     normalized points are a rotation of the desired ones, q = U(φ) q*: the space's q̂ = R(−φ) q are q*
     again and φ alone carries the turn; ∂φ/∂q = J₂ q / (2n) there."""
     p_star = _image(ZoomCamera(), np.eye(4), 0.012)[0]
-    space = make_space("moment", with_angle=True, reference=p_star)
+    space = make_space("moment", with_angle=True, angle_weight=1.0, reference=p_star)
     s_star = space.features(_image(ZoomCamera(ku=21000.0, kv=18500.0, u0=240.0, v0=270.0, theta=np.deg2rad(84.0)),
                                    np.eye(4), 0.02)[0])
     assert abs(s_star[-1]) < 1e-12 and np.allclose(s_star[:-1], space.reference.ravel())
@@ -271,4 +273,5 @@ def test_oriented_moment_angle_error_is_wrapped_and_weighted():
     s, s_star = np.array([0.0, 2 * 3.1]), np.array([0.0, -2 * 3.1])
     assert space.error(s, s_star)[-1] == pytest.approx(2 * (6.2 - 2 * np.pi))
     p, _ = _half_turn_image(0.3)
-    assert space.features(p)[-1] == pytest.approx(2 * make_space("moment", with_angle=True, reference=p_star).features(p)[-1])
+    default = make_space("moment", with_angle=True, reference=p_star)
+    assert default.angle_weight == 0.1 and space.features(p)[-1] == pytest.approx(20 * default.features(p)[-1])

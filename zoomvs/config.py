@@ -76,8 +76,9 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[Any, str], Any], Any]]] = {
               "goal_position_in_camera": (vector(3), None), "q": (vector(None), None),
               "f_mm": (number(positive=True), REQUIRED)},
     "features": {"space": (choice(SPACE_NAMES), "three-point-angle"), "references": (_references, (0, 1, 2)),
-                 "max_condition": (number(positive=True), 100.0), "angle_weight": (number(positive=True), 1.0),
-                 # the moment space's orientation angle (resolves the half turn about the optical axis)
+                 "max_condition": (number(positive=True), 100.0), "angle_weight": (number(positive=True), None),
+                 # the moment space's orientation angle (resolves the half turn about the optical axis); the
+                 # angle's weight is angle_weight, by default 1 with three-point-angle and 0.1 with moment_angle
                  "moment_angle": (boolean, False)},
     "depth": {"estimator": (choice(ESTIMATOR_NAMES), "adaptive"), "initial": (_initial_depths, "start"),
               "initial_scale": (number(positive=True), 1.0), "initial_error": (number(non_negative=True), 0.0),
@@ -335,7 +336,7 @@ def load_experiment(name_or_path: str, controller: str | None = None,
     points, X_start, X_goal, make_plant = _plant(cfg, camera, f_rate_max, robot, f_start, path)
 
     feat = cfg["features"]
-    options = {"max_condition": feat["max_condition"], "angle_weight": feat["angle_weight"]} \
+    options = {"max_condition": feat["max_condition"], "angle_weight": feat["angle_weight"] or 1.0} \
         if feat["space"].startswith("three-point") else {}
     if feat["moment_angle"] and feat["space"] != "moment":
         raise ConfigError(f"{path}: features.moment_angle = true applies to the moment space only "
@@ -354,7 +355,8 @@ def load_experiment(name_or_path: str, controller: str | None = None,
         except GeometryError as exc:
             raise GeometryError(f"{path}: {exc}") from None
     if feat["moment_angle"]:  # the angle is measured against the desired image (p is the desired image's here)
-        space = make_space("moment", with_angle=True, angle_weight=feat["angle_weight"], reference=p)
+        weight = {} if feat["angle_weight"] is None else {"angle_weight": feat["angle_weight"]}
+        space = make_space("moment", with_angle=True, reference=p, **weight)
 
     depth = cfg["depth"]
     eps0 = _initial_inverse_depths(depth, points, X_start, path)

@@ -43,6 +43,12 @@ from .base import FeatureSpace
 
 _UPPER_HALF_DIAG = np.triu(np.ones((3, 3))) - 0.5 * np.eye(3)
 
+#: φ's weight in s. It does not change the pseudo-inverse step of a 4-DOF camera (φ is the only row that sees
+#: ω_z) but it weighs φ's prediction error in the adaptive depth law and φ in ‖s̃‖: on 30 random starts of
+#: Sim 2 with yaw in (−π, π), adaptive depths, 0.1 converges in 30/30 (median 39.3 s), 0.3 in 24/30, 1 in
+#: 18/30 and 3 in 15/30 (stalls in false equilibria of the depth estimate).
+DEFAULT_ANGLE_WEIGHT = 0.1
+
 
 def reversed_cholesky(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(T, T⁻¹) with S = T Tᵀ, T upper triangular with positive diagonal and S[2, 2] = 1, so that
@@ -75,7 +81,8 @@ class MomentSpace(FeatureSpace):
 
     name = "moment"
 
-    def __init__(self, with_angle: bool = False, angle_weight: float = 1.0, reference: np.ndarray | None = None) -> None:
+    def __init__(self, with_angle: bool = False, angle_weight: float = DEFAULT_ANGLE_WEIGHT,
+                 reference: np.ndarray | None = None) -> None:
         self.with_angle = with_angle
         self.angle_weight = angle_weight
         self.reference = None
