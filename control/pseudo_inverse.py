@@ -23,8 +23,12 @@ from .gain import FixedGain
 def least_squares(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Minimum-norm x minimizing ‖A x − b‖ by SVD (LAPACK gelss, called directly: numpy's lstsq wrapper
     costs more than the solve). Singular values below 1e-10 σ_max are dropped, so an unobservable
-    direction (the literal three-point space's ω_z) is never commanded."""
-    return lapack.dgelss(A, b, cond=1e-10)[1][:A.shape[1]]
+    direction (the literal three-point space's ω_z) is never commanded. Fewer equations than unknowns
+    (few features in view) pad b to the unknowns' length, as gelss wants."""
+    m, n = A.shape
+    if m < n:
+        b = np.concatenate([b, np.zeros(n - m)])
+    return lapack.dgelss(A, b, cond=1e-10)[1][:n]
 
 
 @dataclass(frozen=True)
