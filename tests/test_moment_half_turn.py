@@ -20,6 +20,10 @@ from zoomvs.spaces import make_space
 from zoomvs.spaces.moment import normalized_points
 from zoomvs.spaces.subset import MIN_POINTS, restrict
 
+#: φ has weight 0.1, so the stop at ‖s̃‖ < 1e-6 leaves up to 1e-5 rad of rotation (measured 1.0e-5; the
+#: run's pose tolerance is 1e-4 rad)
+ROTATION_MAX = 3e-5
+
 
 def _experiment(tmp_path, yaw, moment_angle=True, dofs=4, position=(0.0, 0.0, 0.0), name="half-turn"):
     """The paper's target and zoom settings (Sim 2, moment space), the true depths, the camera started at
@@ -59,7 +63,7 @@ def test_moment_angle_converges_from_a_half_turn(tmp_path, yaw, dofs):
     assert run.scenario.space.name == "moment-angle"
     final = summary["final"]
     assert max(final["err_x_mm"], final["err_y_mm"], final["err_z_mm"]) < 0.01
-    assert final["rotation_rad"] < 1e-5
+    assert final["rotation_rad"] < ROTATION_MAX
     assert summary["time_outside_image_s"] == 0.0
     assert run.log.t[-1] < 55.0
 
@@ -71,7 +75,7 @@ def test_moment_angle_converges_from_an_offset_half_turn_in_6_dof(tmp_path):
     run, summary = _run(_experiment(tmp_path, math.pi, dofs=6, position=(0.3, -0.2, 0.2)))
     assert run.outcome == "converged", run.message
     final = summary["final"]
-    assert max(final["err_x_mm"], final["err_y_mm"], final["err_z_mm"]) < 0.01 and final["rotation_rad"] < 1e-5
+    assert max(final["err_x_mm"], final["err_y_mm"], final["err_z_mm"]) < 0.01 and final["rotation_rad"] < ROTATION_MAX
     plain, _ = _run(_experiment(tmp_path, math.pi, moment_angle=False, dofs=6, position=(0.3, -0.2, 0.2), name="plain"))
     assert plain.outcome == "stall", plain.message
 
@@ -129,4 +133,4 @@ def test_shipped_half_turn_pair():
     assert run.outcome == "converged", run.message
     assert run.scenario.space.name == "moment-angle"
     assert max(summary["final"][k] for k in ("err_x_mm", "err_y_mm", "err_z_mm")) < 0.01
-    assert summary["final"]["rotation_rad"] < 1e-5
+    assert summary["final"]["rotation_rad"] < ROTATION_MAX
