@@ -17,6 +17,7 @@ import math
 from dataclasses import dataclass
 
 from ..errors import ConfigError
+from ..schema import number
 
 
 @dataclass(frozen=True)
@@ -55,3 +56,13 @@ class AdaptiveGain:
         if span == 0.0:
             return self.at_infinity
         return span * math.exp(-self.slope_at_zero * norm / span) + self.at_infinity
+
+
+def gain_setting(value, where: str) -> float | str:
+    """The [controller] gain key: a positive finite λ (fixed) or "adaptive" (λ(‖s̃‖) from gain_zero,
+    gain_infinity and gain_slope)."""
+    if value == "adaptive":
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f'{where} must be a positive finite number (a fixed gain) or "adaptive" (got {value!r})')
+    return number(positive=True)(value, where)

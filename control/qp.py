@@ -12,7 +12,7 @@ the feature task leaves. The strict form is two QPs:
     stage 2:  x* = x₁* + N z,  z = argmin (zoom reference + damping)(x₁* + N z)   over the hard rows,
 
 with A = [Ĵ J_cam | f s_f] and N an orthonormal basis of the null space of A (and of the coordinates
-whose bounds are equal). Why stage 2 loses nothing of stage 1: without ε the stage-1 objective
+whose bounds are equal). Why stage 2 loses nothing of stage 1: without R the stage-1 objective
 φ(A x, σ) = ½‖A x + λ s̃‖² + ρ σ + ½ ρ₂ σ² is strictly convex in (A x, σ), so two minimizers x, x' over the
 (convex) feasible set have A x = A x' and σ = σ' (otherwise their midpoint would be feasible and strictly
 better); the minimizers are exactly {x feasible : A x = A x₁*, σ = σ₁*} = {x₁* + N z feasible} with σ kept
@@ -57,6 +57,7 @@ def _box_template(lay: Layout) -> np.ndarray:
 
 #: singular values of A below this fraction of the largest are null-space directions (as in least_squares)
 _RANK_TOLERANCE = 1e-10
+_FREE = 1e30  #: the right-hand side of a row that does not bind (an infinite bound)
 
 
 @dataclass
@@ -69,7 +70,7 @@ class QPController:
     priority: str = "strict"  #: "strict" (lexicographic, two stages) or "weighted" (one weighted sum)
     name: str = "qp"
     _layout: Layout | None = field(default=None, repr=False)
-    _shared: tuple | None = field(default=None, repr=False)  #: (H, c) of the terms of both stages, this step
+    _shared: tuple | None = field(default=None, repr=False, compare=False)  #: (H, c) of the terms of both stages, this step
 
     def __post_init__(self) -> None:
         if self.priority not in ("strict", "weighted"):
@@ -150,16 +151,20 @@ class QPController:
         P = N.T.dot(HN)
         q = HN.T.dot(x1[:nz]) + N.T.dot(c2[:nz] + H2[:nz, nz:].dot(x1[nz:]))
         x1z = x1[:nz]
-        lb, ub = problem.lb[:nz], problem.ub[:nz]
-        upper, lower = np.isfinite(ub), np.isfinite(lb)
-        upper[fixed] = lower[fixed] = False  # N keeps them
-        rows, rhs = [N[upper], -N[lower]], [ub[upper] - x1z[upper], x1z[lower] - lb[lower]]
-        if problem.G is not None:
-            rows.append(problem.G[:, :nz].dot(N))
-            rhs.append(problem.h - problem.G.dot(x1))
-        G = np.concatenate(rows)
-        h = np.concatenate(rhs)
-        np.maximum(h, 0.0, out=h)  # x₁* meets the rows to the solver's tolerance: z = 0 is feasible
+        m = 0 if problem.G is None else len(problem.h)
+        G = np.empty((2 * nz + m, N.shape[1]))
+        h = np.empty(2 * nz + m)
+        G[:nz] = N  # lb ≤ x₁* + N z ≤ ub as rows over z
+        np.negative(N, out=G[nz:2 * nz])
+        np.subtract(problem.ub[:nz], x1z, out=h[:nz])
+        np.subtract(x1z, problem.lb[:nz], out=h[nz:2 * nz])
+        if len(fixed):  # N keeps them
+            G[fixed] = G[nz + fixed] = 0.0
+            h[fixed] = h[nz + fixed] = _FREE
+        if m:
+            problem.G[:, :nz].dot(N, out=G[2 * nz:])
+            np.subtract(problem.h, problem.G.dot(x1), out=h[2 * nz:])
+        np.clip(h, 0.0, _FREE, out=h)  # x₁* meets the rows to the solver's tolerance: z = 0 is feasible
         return QPProblem(P, q, G, h, None, None), N
 
     def solve(self, inp: StepInput) -> tuple[QPProblem, np.ndarray, str, int, float]:
@@ -177,8 +182,13 @@ class QPController:
                 failures += failures2
                 elapsed += elapsed2
                 if z is not None:
+                    nz = N.shape[0]
                     x = x.copy()
-                    x[:N.shape[0]] += N.dot(z)
+                    x[:nz] += N.dot(z)
+                    # onto the box: stage 2 meets its rows to the solver's tolerance (1e-9), and 1e-9 rad/s
+                    # past a joint's bound at every step of a joint held on it adds up to a position 3e-11
+                    # past the limit (the change of A x is of the same order)
+                    np.clip(x[:nz], problem.lb[:nz], problem.ub[:nz], out=x[:nz])
         return problem, x, solver, failures, elapsed
 
     def decode(self, x: np.ndarray, inp: StepInput, problem: QPProblem) -> Command:

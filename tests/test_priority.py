@@ -100,6 +100,9 @@ def test_adaptive_gain_values_and_slope():
     ({"gain_infinity": 0.0}, "controller.gain_infinity must be positive"),
     ({"gain_zero": "fast"}, "controller.gain_zero must be a number"),
     ({"priority": "lexicographic"}, "controller.priority"),
+    ({"gain": "fast"}, 'controller.gain must be a positive finite number (a fixed gain) or "adaptive"'),
+    ({"gain": -0.3}, "controller.gain must be positive (got -0.3)"),
+    ({"gain": float("inf")}, "controller.gain must be a finite number (got inf)"),
 ])
 def test_bad_gain_and_priority_keys_are_one_message_naming_key_and_file(keys, message):
     with pytest.raises(ConfigError) as info:
@@ -108,11 +111,13 @@ def test_bad_gain_and_priority_keys_are_one_message_naming_key_and_file(keys, me
     assert "\n" not in str(info.value)
 
 
-def test_gain_alone_is_the_fixed_gain_and_the_paper_experiments_keep_it():
+def test_a_number_is_a_fixed_gain_and_the_paper_experiments_keep_theirs():
     assert load_experiment("paper-sim2").scenario.controller.gain == FixedGain(0.3)
     assert isinstance(load_experiment("panda-qp-lens-limit").scenario.controller.tasks[0].gain, AdaptiveGain)
     fixed = load_experiment("panda-qp-lens-limit", overrides={"controller": {"gain": 0.3}}).scenario.controller
     assert fixed.tasks[0].gain == FixedGain(0.3)
+    adaptive = load_experiment("paper-sim2", overrides={"controller": {"gain": "adaptive", "gain_zero": 3.0}})
+    assert adaptive.scenario.controller.gain == AdaptiveGain(3.0, 0.5, 20.0)
 
 
 @pytest.mark.parametrize("law", ["qp", "pseudo-inverse"])

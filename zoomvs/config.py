@@ -20,6 +20,7 @@ from .arm import ArmPlant
 from .control import (AdaptiveGain, DampingTask, FeatureTask, FixedGain, JointLimits, LensLimits,
                       PseudoInverseController, QPController,
                       VisibilityBarrier, ZoomTask, check_solvers)
+from .control.gain import gain_setting
 from .plant import FreeCameraPlant
 from .robot import Robot, load_robot, solve_ik
 from .depth import ESTIMATOR_NAMES, make_estimator
@@ -90,8 +91,8 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[Any, str], Any], Any]]] = {
              "delta_max": (number(), 100.0), "rho_out": (number(non_negative=True), 0.5),
              "rho_in": (number(non_negative=True), 0.1)},
     "controller": {"law": (choice(CONTROLLER_NAMES), "pseudo-inverse"),
-                   # gain: a fixed λ (the paper's); without it, the adaptive λ(‖s̃‖) of gain_zero/infinity/slope
-                   "gain": (number(positive=True), None), "gain_zero": (number(positive=True), 4.0),
+                   # gain: a fixed λ (the paper's 0.3), or "adaptive": λ(‖s̃‖) of gain_zero/infinity/slope
+                   "gain": (gain_setting, "adaptive"), "gain_zero": (number(positive=True), 4.0),
                    "gain_infinity": (number(positive=True), 0.5), "gain_slope": (number(positive=True), 20.0),
                    "priority": (choice(("strict", "weighted")), "strict"), "zoom_band": (number(non_negative=True), 20.0),
                    "feature_weight": (number(positive=True), 1.0),
@@ -305,8 +306,8 @@ def _controller(cfg: dict, law: str, camera: ZoomCamera, f_rate_max: float, zoom
 
 
 def _gain(ctl: dict, path: Path) -> FixedGain | AdaptiveGain:
-    """[controller] gain = λ is the paper's fixed gain; without it, the adaptive λ(‖s̃‖) (control.gain)."""
-    if ctl["gain"] is not None:
+    """[controller] gain = λ is a fixed gain (the paper's); "adaptive" (the default) is λ(‖s̃‖) (control.gain)."""
+    if ctl["gain"] != "adaptive":
         return FixedGain(ctl["gain"])
     if ctl["gain_zero"] < ctl["gain_infinity"]:
         raise ConfigError(f"{path}: controller.gain_zero ({ctl['gain_zero']:g}) must be at least "
