@@ -58,9 +58,10 @@ def time_control_step(experiment: str, steps: int = 5000) -> tuple[dict[str, np.
         if is_qp:
             problem = sc.controller.build(inp)
             t4 = clock()
-            x = solve(problem, sc.controller.solvers)[0]
-            qdot, f_rate = x[:plant.nv], float(x[plant.nv]) * inp.f
+            problem, x = sc.controller.solve(inp)[:2]  # builds stage 1 again, then solves both stages
             t5 = clock()
+            cmd = sc.controller.decode(x, inp, problem)
+            qdot, f_rate = cmd.qdot, cmd.f_rate
             if i % 10 == 0:
                 problems.append(problem)
         else:
@@ -74,11 +75,11 @@ def time_control_step(experiment: str, steps: int = 5000) -> tuple[dict[str, np.
         parts["features+jacobians"][i] = t2 - t1 + (t4 - t3 if not is_qp else 0.0)
         parts["depth update"][i] = t3 - t2
         if is_qp:
-            parts["qp assembly"][i] = t4 - t3
-            parts["qp solve"][i] = t5 - t4
+            parts["qp assembly"][i] = t4 - t3  # stage 1's build
+            parts["qp solve"][i] = t5 - t4  # the controller's whole solve: stage 1's build, stage 1, stage 2
         else:
             parts["control law"][i] = t5 - t3
-        parts["whole step"][i] = t5 - t0
+        parts["whole step"][i] = (t5 - t0) - (t4 - t3 if is_qp else 0.0)  # with one build, as in a run
     return parts, problems
 
 
