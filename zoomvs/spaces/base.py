@@ -45,6 +45,13 @@ class FeatureSpace(ABC):
         """Raise :class:`~zoomvs.errors.GeometryError` if ``p`` is degenerate for this space."""
 
 
+def angle_last_error(s: np.ndarray, s_star: np.ndarray, weight: float) -> np.ndarray:
+    """s − s* whose last entry is an angle times ``weight``, wrapped to w·(−π, π]."""
+    e = s - s_star
+    e[-1] = weight * (np.pi - (np.pi - float(e[-1]) / weight) % (2 * np.pi))
+    return e
+
+
 @dataclass(slots=True)
 class Linearization:
     """s and its first-order model at one image: ṡ = W(v) ε + J_R ω + s_f ḟ."""

@@ -39,7 +39,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..errors import ConfigError, GeometryError
-from .base import FeatureSpace
+from .base import FeatureSpace, angle_last_error
 
 _UPPER_HALF_DIAG = np.triu(np.ones((3, 3))) - 0.5 * np.eye(3)
 
@@ -149,11 +149,7 @@ class MomentSpace(FeatureSpace):
         return np.append(q_hat.ravel(), self.angle_weight * phi), D_out
 
     def error(self, s: np.ndarray, s_star: np.ndarray) -> np.ndarray:
-        e = s - s_star
-        if self.with_angle:
-            w = self.angle_weight
-            e[-1] = w * (math.pi - (math.pi - float(e[-1]) / w) % (2 * math.pi))  # wrap to (−π, π]
-        return e
+        return angle_last_error(s, s_star, self.angle_weight) if self.with_angle else s - s_star
 
 
 @lru_cache(maxsize=8)

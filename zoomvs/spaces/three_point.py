@@ -18,7 +18,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from ..errors import GeometryError
-from .base import FeatureSpace
+from .base import FeatureSpace, angle_last_error
 
 _EYE3 = np.eye(3)
 
@@ -127,8 +127,4 @@ class ThreePointSpace(FeatureSpace):
         return s, D
 
     def error(self, s: np.ndarray, s_star: np.ndarray) -> np.ndarray:
-        e = s - s_star
-        if self.with_angle:
-            w = self.angle_weight
-            e[-1] = w * (math.pi - (math.pi - float(e[-1]) / w) % (2 * math.pi))  # wrap to (−π, π]
-        return e
+        return angle_last_error(s, s_star, self.angle_weight) if self.with_angle else s - s_star
