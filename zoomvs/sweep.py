@@ -495,28 +495,29 @@ def plot_sweep(rows: list[dict[str, Any]], path: Path) -> Path:
     axes[0, 0].barh(range(len(variants)), rates, xerr=np.abs(bounds.T - rates), color="tab:blue")
     axes[0, 0].set_yticks(range(len(variants)), variants, fontsize=7)
     axes[0, 0].set_xlabel("success rate (95 % Wilson interval)")
-    for v, g in groups.items():
+    colors = plt.cm.tab20(np.linspace(0.0, 1.0, len(variants)))  # one colour per variant in every panel
+    for color, (v, g) in zip(colors, groups.items()):
         err = np.sort(_finite(g, "err_translation_mm"))
         if len(err):
-            axes[0, 1].step(err, np.arange(1, len(err) + 1) / len(g), where="post", label=v)
-        axes[1, 0].hist(_finite(g, "min_delta_px"), bins=20, histtype="step", label=v)
+            axes[0, 1].step(err, np.arange(1, len(err) + 1) / len(g), where="post", color=color, label=v)
+        axes[1, 0].hist(_finite(g, "min_delta_px"), bins=20, histtype="step", color=color)
         back = np.sort(_finite(g, "retreat_mm"))
         if len(back):
-            axes[0, 2].step(back, np.arange(1, len(back) + 1) / len(g), where="post", label=v)
+            axes[0, 2].step(back, np.arange(1, len(back) + 1) / len(g), where="post", color=color)
     axes[0, 1].set_xscale("log")
     axes[0, 1].set_xlabel("final translation error, largest axis (mm)")
     axes[0, 1].set_ylabel("fraction of runs")
-    axes[0, 1].legend(fontsize=6)
     axes[1, 0].set_xlabel("smallest δ over the run (px)")
-    axes[1, 0].legend(fontsize=6)
+    axes[1, 0].set_ylabel("runs")
     axes[0, 2].set_xlabel("retreat along the goal optical axis (mm)")
     axes[0, 2].set_ylabel("fraction of runs")
-    axes[0, 2].legend(fontsize=6)
     times = [list(_finite(g, "time_to_converge_s")) or [np.nan] for g in groups.values()]
     axes[1, 1].boxplot(times, orientation="horizontal")
     axes[1, 1].set_yticks(range(1, len(variants) + 1), variants, fontsize=7)
     axes[1, 1].set_xlabel("time to converge of the runs that settled (s; pose within 1 mm per 2 m of depth, 1 mrad)")
     axes[1, 2].axis("off")
+    axes[1, 2].legend(*axes[0, 1].get_legend_handles_labels(), loc="center", fontsize=7, frameon=False,
+                      title="variant (the curves, the histogram)")
     fig.tight_layout()
     return _save(fig, path)
 
