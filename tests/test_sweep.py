@@ -235,3 +235,12 @@ def test_a_store_whose_rows_lack_the_new_columns_is_not_mixed(tmp_path, capsys):
     assert main(["sweep", str(path), "--workers", "1", "--quiet", "--out", str(tmp_path / "o")]) == 2
     assert (f"{store} was written before its rows had the columns retreat_mm, time_to_converge_s; refusing to mix "
             f"results") in capsys.readouterr().err
+
+
+def test_the_space_factor_selects_the_moment_space_with_its_angle():
+    from zoomvs.config import load_experiment
+    from zoomvs.sweep import overrides_of
+
+    overrides = overrides_of({"space": "moment-angle"}, {})
+    assert overrides["features"] == {"space": "moment", "moment_angle": True}
+    assert load_experiment("paper-sim2", overrides=overrides).scenario.space.name == "moment-angle"
