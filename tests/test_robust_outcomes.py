@@ -99,6 +99,8 @@ CASES = [
     ("paper-sim2-pixel", None, []),
     ("paper-sim1-depth-noise", None, [("error_mm", 0.1)]),
     ("paper-sim2-depth-noise", None, [("error_mm", 0.01)]),
+    ("paper-sim2-half-turn-moment", None, []),  # the stall at the antipode of the plain moment space
+    ("paper-sim2-half-turn-moment-angle", None, [("error_mm", 0.01), ("rotation_rad", 3e-5)]),
 ]
 
 
