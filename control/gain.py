@@ -58,6 +58,11 @@ class AdaptiveGain:
         return span * math.exp(-self.slope_at_zero * norm / span) + self.at_infinity
 
 
+def as_gain(gain) -> FixedGain | AdaptiveGain:
+    """A gain schedule: ``gain`` itself if it is one (a callable), else the fixed λ = ``gain``."""
+    return gain if callable(gain) else FixedGain(float(gain))
+
+
 def gain_setting(value, where: str) -> float | str:
     """The [controller] gain key: a positive finite λ (fixed) or "adaptive" (λ(‖s̃‖) from gain_zero,
     gain_infinity and gain_slope)."""

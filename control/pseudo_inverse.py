@@ -15,9 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import lapack
 
-from ..errors import ConfigError
 from .base import Command, StepInput
-from .gain import FixedGain
+from .gain import as_gain
 
 
 def least_squares(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -39,10 +38,7 @@ class PseudoInverseController:
     name: str = "pseudo-inverse"
 
     def __post_init__(self) -> None:
-        if not callable(self.gain):
-            if not self.gain > 0:
-                raise ConfigError(f"controller: gain must be positive (got {self.gain})")
-            object.__setattr__(self, "gain", FixedGain(float(self.gain)))
+        object.__setattr__(self, "gain", as_gain(self.gain))
 
     def command(self, inp: StepInput) -> Command:
         f_next = self.zoom.next_focal_length(inp.f, inp.delta, inp.dt, self.f_range)

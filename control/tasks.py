@@ -13,7 +13,7 @@ from scipy.linalg import lapack
 
 from ..errors import ConfigError
 from .base import StepInput
-from .gain import FixedGain
+from .gain import as_gain
 from .layout import Layout
 
 _SINGULARITY_DAMPING = 1e-9 * np.eye(6)  #: added to J_cam J_camᵀ (6×6)
@@ -30,10 +30,7 @@ class FeatureTask:
     stages: tuple[int, ...] = (1,)  #: strict priorities: the task of stage 1
 
     def __post_init__(self) -> None:
-        if not callable(self.gain):
-            if not self.gain > 0:
-                raise ConfigError(f"qp: gain must be positive (got {self.gain})")
-            object.__setattr__(self, "gain", FixedGain(float(self.gain)))
+        object.__setattr__(self, "gain", as_gain(self.gain))
 
     def matrix(self, inp: StepInput, lay: Layout) -> np.ndarray:
         """A = [Ĵ J_cam | f s_f] (m × (nv + 1)): the task's Jacobian over (q̇, ζ)."""
