@@ -22,7 +22,7 @@ class StepInput:
     J_cam: np.ndarray  #: camera Jacobian, v_c = J_cam q̇ (6×nv)
     q: np.ndarray | None  #: joint positions (None for a free camera)
     f: float  #: focal length (m)
-    delta: float  #: visibility margin δ (px)
+    delta: float  #: visibility margin δ (px); zoomvs.zoom.UNSEEN (−∞) while a target point is out of view
     dt: float  #: control period (s)
 
 

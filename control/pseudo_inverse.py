@@ -5,7 +5,8 @@
 It is the least-squares command that makes ṡ = −λ s̃. For a full-rank Ĵ (m×6, rank 6) and a full-row-
 rank J_cam it equals J_cam⁺ v_c with the camera twist v_c = −Ĵ⁺(λ s̃ + s_f ḟ); for a free camera with
 J_cam a column selection it is the paper's restricted (4-DOF) law. The zoom feed-forward s_f ḟ is zero in
-the invariant spaces and cancels the zoom's own image motion in pixel IBVS."""
+the invariant spaces and cancels the zoom's own image motion in pixel IBVS. The zoom policy's rate is
+held to the lens's rate limit ḟ_max."""
 
 from __future__ import annotations
 
@@ -35,6 +36,7 @@ class PseudoInverseController:
     gain: object  #: λ (1/s), or a schedule λ(‖s̃‖) (:mod:`.gain`)
     zoom: object  #: zoom policy with next_focal_length(f, δ, dt, f_range)
     f_range: tuple[float, float]  #: lens range (m)
+    f_rate_max: float = math.inf  #: the lens's zoom-rate limit |ḟ| ≤ ḟ_max (m/s)
     name: str = "pseudo-inverse"
 
     def __post_init__(self) -> None:
@@ -42,7 +44,7 @@ class PseudoInverseController:
 
     def command(self, inp: StepInput) -> Command:
         f_next = self.zoom.next_focal_length(inp.f, inp.delta, inp.dt, self.f_range)
-        f_rate = (f_next - inp.f) / inp.dt
+        f_rate = min(max((f_next - inp.f) / inp.dt, -self.f_rate_max), self.f_rate_max)
         s = inp.s_tilde
         qdot = -least_squares(inp.J_s.dot(inp.J_cam), self.gain(math.sqrt(s.dot(s))) * s + inp.s_f * f_rate)
         return Command(qdot, f_rate)

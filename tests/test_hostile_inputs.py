@@ -35,6 +35,8 @@ EXPERIMENTS = {
                    "e.toml: depth.gamma1 must be a finite number (got inf)"),
     "gamma2 1e308": ({"e.toml": 'extends = "paper-sim2"\n[depth]\ngamma2 = 1e308\n'}, ["run", "e.toml"],
                      "e.toml: depth.gamma2 must be at most 1e+12 (got 1e+308)"),
+    "rho_unseen -1": ({"e.toml": 'extends = "paper-sim2-zoom-out"\n[zoom]\nrho_unseen = -1.0\n'}, ["run", "e.toml"],
+                      "e.toml: zoom.rho_unseen must be non-negative (got -1.0)"),
     "t_max inf": ({"e.toml": 'extends = "paper-sim2"\n[run]\nt_max = inf\n'}, ["run", "e.toml"],
                   "e.toml: run.t_max must be a finite number (got inf)"),
     "t_max 1e9": ({"e.toml": 'extends = "paper-sim2"\n[run]\nt_max = 1e9\n'}, ["run", "e.toml"],

@@ -17,6 +17,7 @@ from zoomvs.config import load_experiment
 from zoomvs.control import Command
 from zoomvs.errors import ConfigError
 from zoomvs.geometry import pose_error
+from zoomvs.metrics import summarize
 from zoomvs.simulation import RemainingMotion, Tolerances, _judge_pose, observe, simulate, step_input
 
 from conftest import run_experiment
@@ -174,11 +175,14 @@ def test_the_stall_test_waits_for_a_pose_converging_along_a_weak_direction(tmp_p
 
 
 def test_a_false_equilibrium_is_still_a_stall_when_the_estimated_motion_decays_into_it(tmp_path):
-    """Tilted the other way, the servo settles 130 mm off the goal with ‖s̃‖ ≈ 1.1e-3 while Ĵ⁺s̃ decays
-    towards 0 (Ĵᵀs̃ → 0): most of s̃ lies outside Ĵ's range, so it is a stall as soon as ‖s̃‖ stops
-    improving (at 30.5 s), not when Ĵ⁺s̃ has settled too (65 s)."""
-    run = simulate(_tilted(tmp_path, [0.0, -0.3, 0.0], [0.0, 0.0, -0.3]))
+    """Tilted 0.3 rad about x, from 12 mm (every point in view), the paper's fixed gain lets the adaptive
+    depth law lead the servo to a false equilibrium 182 mm off the goal, ‖s̃‖ ≈ 1.3e-3, while Ĵ⁺s̃ decays
+    towards 0 (Ĵᵀs̃ → 0; with true depths, or with the adaptive gain, the start converges): most of s̃
+    lies outside Ĵ's range, so it is a stall as soon as ‖s̃‖ stops improving (at 28.2 s), not when Ĵ⁺s̃
+    has settled too."""
+    run = simulate(_tilted(tmp_path, [0.3, 0.0, 0.19], [-0.1, 0.01, -0.29], "f_mm = 12.0\n"))
     assert run.outcome == "stall", run.message
+    assert summarize(run)["points_outside_at_start"] == 0
     assert run.log.t[-1] < 35.0
     assert "is a part some camera motion reduces" in run.message
     assert _axis_errors(run)[-1].max() > 0.05

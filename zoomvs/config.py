@@ -89,7 +89,7 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[Any, str], Any], Any]]] = {
               "depth_range": (vector(2, positive=True), np.array([0.1, 10.0]))},
     "zoom": {"policy": (choice(ZOOM_NAMES), "rule"), "delta_min": (number(), 40.0),
              "delta_max": (number(), 100.0), "rho_out": (number(non_negative=True), 0.5),
-             "rho_in": (number(non_negative=True), 0.1)},
+             "rho_in": (number(non_negative=True), 0.1), "rho_unseen": (number(non_negative=True), 5.0)},
     "controller": {"law": (choice(CONTROLLER_NAMES), "pseudo-inverse"),
                    # gain: a fixed λ (the paper's 0.3), or "adaptive": λ(‖s̃‖) of gain_zero/infinity/slope
                    "gain": (gain_setting, "adaptive"), "gain_zero": (number(positive=True), 4.0),
@@ -283,7 +283,7 @@ def _controller(cfg: dict, law: str, camera: ZoomCamera, f_rate_max: float, zoom
     ctl = cfg["controller"]
     gain = _gain(ctl, path)
     if law == "pseudo-inverse":
-        return PseudoInverseController(gain, zoom, camera.f_range)
+        return PseudoInverseController(gain, zoom, camera.f_range, f_rate_max)
     solvers = tuple(s for s in (ctl["solver"], ctl["fallback_solver"]) if s)
     for key in ("solver", "fallback_solver"):
         check_solvers((ctl[key],) if ctl[key] else (), f"{path}: controller.{key}")
@@ -374,7 +374,7 @@ def load_experiment(name_or_path: str, controller: str | None = None,
         raise ConfigError(f"{path}: [depth]: {exc}") from None
 
     zoom_cfg = cfg["zoom"]
-    zoom_options = {k: zoom_cfg[k] for k in ("rho_out", "rho_in")} if zoom_cfg["policy"] == "rule" else {}
+    zoom_options = {k: zoom_cfg[k] for k in ("rho_out", "rho_in", "rho_unseen")} if zoom_cfg["policy"] == "rule" else {}
     try:
         zoom = make_zoom(zoom_cfg["policy"], Margins(zoom_cfg["delta_min"], zoom_cfg["delta_max"]), **zoom_options)
     except ConfigError as exc:

@@ -24,7 +24,7 @@ from .geometry import points_in_frame, pose_error
 from .perception import Observation, Perception
 from .sensing import Sensing
 from .spaces import FeatureSpace, linearize
-from .zoom import FixedZoom, ZoomRule
+from .zoom import UNSEEN, FixedZoom, ZoomRule
 
 LOG_CHUNK = 4096  #: steps of run log allocated at first; the log doubles when full
 MAX_STEPS = 2_000_000  #: control steps a run may take (t_max / dt): its log then needs about 2 GB
@@ -247,10 +247,12 @@ def observe(sc: Scenario, plant, s_star: np.ndarray) -> Observation:
 
 
 def step_input(sc: Scenario, plant, obs: Observation, s_tilde: np.ndarray, eps_hat: np.ndarray) -> StepInput:
-    """The controller's input for an observation and a depth estimate (of every point)."""
+    """The controller's input for an observation and a depth estimate (of every point). δ is the points'
+    margin, or UNSEEN while a point is out of view (the zoom policy then zooms out)."""
     J_p = obs.lin.pixel_jacobian(eps_hat if obs.points is None else eps_hat[obs.points])
+    delta = sc.camera.border_distance(obs.p) if obs.points is None else UNSEEN
     return StepInput(s_tilde, obs.lin.ds_dp @ J_p, obs.lin.s_f, J_p, obs.p, obs.lin.d, plant.camera_jacobian(),
-                     getattr(plant, "q", None), obs.f, sc.camera.border_distance(obs.p), sc.dt)
+                     getattr(plant, "q", None), obs.f, delta, sc.dt)
 
 
 def simulate(sc: Scenario, on_step=None) -> Run:
@@ -273,6 +275,7 @@ def simulate(sc: Scenario, on_step=None) -> Run:
     stride = max(1, window // 50)  # Ĵ⁺s̃ is sampled 50 times per stall window until ‖s̃‖ < tol.features, then every step
     outcome, message = "timeout", f"time limit {sc.t_max:g} s reached"
     reducible = 1.0  # of the latest Ĵ⁺s̃ evaluation, for the stall test
+    unseen_before = False  # a point was out of view at the step before
     perception = Perception(sc, estimator, s_star)
     space_in_view, k_view = space, 0
     f_min, f_max = sc.camera.f_range
@@ -304,6 +307,9 @@ def simulate(sc: Scenario, on_step=None) -> Run:
             break
         twist = inp.J_cam @ cmd.qdot
         J, delta, q = inp.J_s, inp.delta, inp.q
+        if delta == UNSEEN and not unseen_before:
+            perception.events.append(_zoom_out_event(k * dt, n - len(obs.points), cmd.f_rate, f, sc))
+        unseen_before = delta == UNSEEN
 
         err = math.sqrt(s_tilde @ s_tilde)
         gradient = J.T @ s_tilde
@@ -357,6 +363,18 @@ def simulate(sc: Scenario, on_step=None) -> Run:
     if noisy and outcome == "timeout":
         outcome, message = _judge_steady(log, sc)
     return Run(sc, log, p_star[:, :2], outcome, message, wall, perception.events)
+
+
+def _zoom_out_event(t: float, unseen: int, f_rate: float, f: float, sc: Scenario) -> str:
+    """The run event at the step a point leaves the view: what the zoom does about it."""
+    f_min = sc.camera.f_range[0]
+    what = f"t = {t:.2f} s: {unseen} point{'s' if unseen > 1 else ''} out of view"
+    them = "them" if unseen > 1 else "it"
+    if f_rate < 0:
+        return f"{what}: zooming out at {-f_rate * 1e3:.3g} mm/s until every point is back"
+    if f <= f_min * (1 + 1e-9):
+        return f"{what}: the lens is at its widest ({f_min * 1e3:g} mm), only the camera's motion can bring {them} back"
+    return f"{what}: the zoom policy holds f ({sc.zoom.name})"
 
 
 def _log_unseen_state(log: RunLog, k: int, sc: Scenario, plant, eps_hat: np.ndarray) -> None:

@@ -12,6 +12,11 @@ from dataclasses import dataclass, field
 from .errors import ConfigError
 
 
+#: the margin δ while a target point is out of view: not measured, so its border distance is negative
+#: and of unknown size
+UNSEEN = -math.inf
+
+
 @dataclass(frozen=True)
 class Margins:
     """The visibility margins on δ = min_i min(u_i, v_i, W − u_i, H − v_i), in px: points should stay
@@ -31,19 +36,26 @@ class Margins:
 class ZoomRule:
     """The paper's region rule on δ:
     δ < δ_min: zoom out, f ← f e^(−ρ_out dt); δ > δ_max: zoom in, f ← f e^(+ρ_in dt); else hold;
-    then f is clipped to the lens range."""
+    then f is clipped to the lens range. A point out of view has a negative margin of unknown size
+    (δ = −∞, see :data:`UNSEEN`): the rule zooms out at ρ_unseen, whose default is beyond any lens's
+    rate limit at a working focal length (5 s⁻¹ at 15 mm is 75 mm/s), so the zoom-out runs at the rate
+    limit until every point is back in view."""
 
     margins: Margins = field(default_factory=Margins)
     rho_out: float = 0.5  #: 1/s
     rho_in: float = 0.1  #: 1/s
+    rho_unseen: float = 5.0  #: 1/s, while a point is out of view
     name: str = "rule"
 
     def __post_init__(self) -> None:
-        if self.rho_out < 0 or self.rho_in < 0:
-            raise ConfigError(f"zoom: rho_out and rho_in must be non-negative (got {self.rho_out}, {self.rho_in})")
+        if self.rho_out < 0 or self.rho_in < 0 or self.rho_unseen < 0:
+            raise ConfigError(f"zoom: rho_out, rho_in and rho_unseen must be non-negative (got {self.rho_out}, "
+                              f"{self.rho_in}, {self.rho_unseen})")
 
     def log_rate(self, delta: float) -> float:
         """d ln f / dt for the margin δ."""
+        if delta == UNSEEN:
+            return -self.rho_unseen
         if delta < self.margins.delta_min:
             return -self.rho_out
         if delta > self.margins.delta_max:
