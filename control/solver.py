@@ -1,15 +1,21 @@
-"""Solving the QP through qpsolvers with a checked answer and a fallback solver.
+"""Solving the QP with a checked answer and a fallback solver.
 
 Problem: minimise ½ xᵀ P x + qᵀ x subject to G x ≤ h and lb ≤ x ≤ ub. The returned point is verified
 (largest constraint violation, relative to 1 + |h|) and a failing or inaccurate solve falls back to the
 next solver of the list; if none answers, :class:`QPError` carries every solver's status.
+
+Fast paths, each checked like a solver's answer: daqp is called through its own interface
+(:func:`_daqp`), since qpsolvers' conversions and checks around it cost more than daqp's solve of these
+problems (≈ 8 µs against ≈ 1 µs of a ≈ 7 µs call); a problem in one variable (stage 2 when the feature
+task leaves one direction free) is a clamp (:func:`_scalar`). Every other solver goes through
+qpsolvers, and so does every problem with ``plain=True`` (the reference form of the fast paths).
 """
 
 from __future__ import annotations
 
-import operator
 import time
 
+import daqp
 import numpy as np
 import qpsolvers
 
@@ -21,6 +27,7 @@ from ..errors import ConfigError, ZoomvsError
 SOLVER_OPTIONS = {"daqp": {"primal_tol": 1e-9},
                   "osqp": {"eps_abs": 1e-8, "eps_rel": 1e-8, "polish": True, "max_iter": 100000},
                   "proxqp": {"eps_abs": 1e-9}}
+_DAQP_FREE = 1e30  #: daqp's infinity: a bound at or beyond it does not bind
 
 
 class QPError(ZoomvsError):
@@ -37,14 +44,18 @@ class QPProblem(qpsolvers.Problem):
         self.P, self.q, self.G, self.h, self.A, self.b, self.lb, self.ub = P, q, G, h, None, None, lb, ub
 
     def violation(self, x: np.ndarray) -> float:
-        """Largest violation of G x ≤ h and lb ≤ x ≤ ub, in the rows' own units (0 if none)."""
-        xs = x.tolist()
-        worst = 0.0
-        if self.lb is not None:
-            worst = max(worst, max(map(operator.sub, self.lb.tolist(), xs)), max(map(operator.sub, xs, self.ub.tolist())))
-        if self.G is not None:
-            worst = max(worst, max(map(operator.sub, self.G.dot(x).tolist(), self.h.tolist())))
-        return float(worst)
+        """Largest violation of G x ≤ h and lb ≤ x ≤ ub, in the rows' own units (0 if none, NaN if x has
+        a NaN): max(0, lb − x, x − ub, G x − h) over one array of residuals."""
+        n = 0 if self.lb is None else len(x)
+        m = 0 if self.G is None else len(self.h)
+        r = np.empty(2 * n + m)
+        if n:
+            np.subtract(self.lb, x, out=r[:n])
+            np.subtract(x, self.ub, out=r[n:2 * n])
+        if m:
+            self.G.dot(x, out=r[2 * n:])
+            r[2 * n:] -= self.h
+        return float(np.maximum.reduce(r, initial=0.0))
 
 
 def check_solvers(names: tuple[str, ...], where: str) -> tuple[str, ...]:
@@ -56,23 +67,75 @@ def check_solvers(names: tuple[str, ...], where: str) -> tuple[str, ...]:
     return names
 
 
-def solve(problem: QPProblem, solvers: tuple[str, ...], tolerance: float = 1e-7) -> tuple[np.ndarray, str, int, float]:
-    """(x, solver used, number of solvers that failed first, solve time in s)."""
+def _daqp(problem: QPProblem, options: dict) -> tuple[np.ndarray | None, str]:
+    """daqp on blower ≤ [I; G] x ≤ bupper, the bounds lb ≤ x ≤ ub first (daqp reads the entries of bupper
+    and blower beyond G's rows as bounds on x), G x ≤ h with the lower side free (−1e30): (x, "") if the
+    exit flag is positive (an optimum), else (None, the flag)."""
+    n, G = len(problem.q), problem.G
+    m = 0 if G is None else len(G)
+    if problem.lb is None:
+        ms = 0
+        bupper = problem.h if m else np.empty(0)
+    else:
+        ms = n
+        bupper = np.concatenate((problem.ub, problem.h)) if m else problem.ub
+    blower = np.empty(ms + m)
+    if ms:
+        blower[:n] = problem.lb
+    blower[ms:] = -_DAQP_FREE
+    x, _, exitflag, _ = daqp.solve(problem.P, problem.q, G if m else np.empty((0, n)), bupper, blower,
+                                   np.zeros(ms + m, dtype=np.intc), **options)
+    return (x, "") if exitflag > 0 else (None, f"exit flag {exitflag}")
+
+
+def _scalar(problem: QPProblem) -> np.ndarray | None:
+    """A problem in one variable in closed form: x = min(max(−q/P, lo), hi), [lo, hi] the interval of
+    lb ≤ x ≤ ub and of the rows g x ≤ h with g ≠ 0 (x ≤ h/g for g > 0, x ≥ h/g for g < 0); None if P ≤ 0.
+    An empty interval (infeasible rows, or rows active at one point to rounding) and the rows g = 0 are
+    left to the answer check."""
+    P = problem.P[0, 0]
+    if not P > 0:
+        return None
+    lo, hi = (-np.inf, np.inf) if problem.lb is None else (problem.lb[0], problem.ub[0])
+    if problem.G is not None:
+        g, h = problem.G[:, 0], problem.h
+        up, down = g > 0, g < 0
+        hi = np.minimum.reduce(h[up] / g[up], initial=hi)
+        lo = np.maximum.reduce(h[down] / g[down], initial=lo)
+    return np.array((min(max(-problem.q[0] / P, lo), hi),))
+
+
+def solve(problem: QPProblem, solvers: tuple[str, ...], tolerance: float = 1e-7,
+          plain: bool = False) -> tuple[np.ndarray, str, int, float]:
+    """(x, solver used, number of solvers that failed first, solve time in s). A problem in one variable is
+    solved in closed form first (solver "closed form"; the solvers if that fails); ``plain``: every problem
+    through qpsolvers."""
+    if len(problem.q) == 1 and not plain:
+        start = time.perf_counter()
+        x = _scalar(problem)
+        elapsed = time.perf_counter() - start
+        if x is not None and problem.violation(x) <= tolerance:
+            return x, "closed form", 0, elapsed
     statuses = []
     for failures, name in enumerate(solvers):
+        options = SOLVER_OPTIONS.get(name, {})
         start = time.perf_counter()
         try:
-            solution = qpsolvers.solve_problem(problem, solver=name, **SOLVER_OPTIONS.get(name, {}))
+            if name == "daqp" and not plain:
+                x, status = _daqp(problem, options)
+            else:
+                solution = qpsolvers.solve_problem(problem, solver=name, **options)
+                x, status = (solution.x if solution.found else None), "no solution found"
         except Exception as exc:  # a backend may raise on a numerically hard instance
             statuses.append(f"{name}: {type(exc).__name__}: {exc}")
             continue
         elapsed = time.perf_counter() - start
-        if not solution.found or solution.x is None:
-            statuses.append(f"{name}: no solution found")
+        if x is None:
+            statuses.append(f"{name}: {status}")
             continue
-        violation = problem.violation(solution.x)
-        if violation > tolerance:
+        violation = problem.violation(x)
+        if not violation <= tolerance:  # a NaN fails too
             statuses.append(f"{name}: constraint violation {violation:.2g} > {tolerance:g}")
             continue
-        return solution.x, name, failures, elapsed
+        return x, name, failures, elapsed
     raise QPError("QP not solved: " + "; ".join(statuses))

@@ -126,7 +126,11 @@ def test_fallback_solver_is_recorded(monkeypatch):
             raise RuntimeError("simulated failure")
         return original(problem, solver=solver, **kw)
 
+    def failing_direct_daqp(problem, options):
+        raise RuntimeError("simulated failure")
+
     monkeypatch.setattr(solver_module.qpsolvers, "solve_problem", failing_daqp)
+    monkeypatch.setattr(solver_module, "_daqp", failing_direct_daqp)  # daqp's own interface, the default path
     cmd = controller.command(inp)
     assert cmd.solver == "proxqp" and cmd.solver_failures == 2  # strict priorities: daqp failed in both stages
     cmd = dataclasses.replace(controller, priority="weighted").command(inp)

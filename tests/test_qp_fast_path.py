@@ -1,0 +1,113 @@
+"""The QP's fast paths against the plain forms they replace: daqp through its own interface and the
+closed-form one-variable solve against qpsolvers (to 1e-9), the residual check against its plain
+formula."""
+
+import operator
+
+import numpy as np
+import pytest
+
+import zoomvs.control.solver as solver_module
+from zoomvs.control import QPError, QPProblem, solve
+
+from test_qp import _inputs
+
+
+def _random_problem(rng: np.random.Generator, n: int, m: int, bounds: bool) -> QPProblem:
+    """A feasible problem around a random x₀: rows G x ≤ h met at x₀ with some active (zero slack),
+    bounds with some sides infinite or equal (a fixed coordinate), a definite Hessian of varied scale."""
+    L = rng.normal(size=(n, n))
+    P = L @ L.T * 10.0 ** rng.uniform(-2, 2) + 1e-3 * np.eye(n)
+    q = rng.normal(size=n) * 10.0 ** rng.uniform(-1, 2)
+    x0 = rng.normal(size=n)
+    G = h = None
+    if m:
+        G = rng.normal(size=(m, n))
+        G[rng.random(m) < 0.1] = 0.0  # rows that do not involve x
+        h = G @ x0 + np.where(rng.random(m) < 0.3, 0.0, rng.exponential(size=m))
+    lb = ub = None
+    if bounds:
+        lb = np.where(rng.random(n) < 0.2, -np.inf, x0 - rng.exponential(size=n))
+        ub = np.where(rng.random(n) < 0.2, np.inf, x0 + rng.exponential(size=n))
+        fixed = rng.random(n) < 0.1
+        lb[fixed] = ub[fixed] = x0[fixed]
+    return QPProblem(P, q, G, h, lb, ub)
+
+
+def _plain_violation(problem: QPProblem, x: np.ndarray) -> float:
+    """The residual check as it was written before the fast paths (Python max over lists)."""
+    xs = x.tolist()
+    worst = 0.0
+    if problem.lb is not None:
+        worst = max(worst, max(map(operator.sub, problem.lb.tolist(), xs)), max(map(operator.sub, xs, problem.ub.tolist())))
+    if problem.G is not None:
+        worst = max(worst, max(map(operator.sub, problem.G.dot(x).tolist(), problem.h.tolist())))
+    return float(worst)
+
+
+def _agree(x: np.ndarray, reference: np.ndarray, tolerance: float = 1e-9) -> bool:
+    return bool(np.max(np.abs(x - reference)) <= tolerance * (1.0 + np.max(np.abs(reference))))
+
+
+@pytest.mark.parametrize("bounds", [True, False])
+def test_daqp_own_interface_gives_the_qpsolvers_answer_on_random_problems(bounds):
+    rng = np.random.default_rng(10 + bounds)
+    for _ in range(300):
+        problem = _random_problem(rng, int(rng.integers(2, 11)), int(rng.integers(0 if bounds else 1, 41)), bounds)
+        x, name, failures, _ = solve(problem, ("daqp",))
+        x_plain, name_plain, failures_plain, _ = solve(problem, ("daqp",), plain=True)
+        assert (name, failures) == (name_plain, failures_plain)
+        assert _agree(x, x_plain)
+
+
+def test_daqp_own_interface_gives_the_qpsolvers_answer_on_the_controllers_problems():
+    controller, inputs = _inputs(count=30, seed=5)
+    for inp in inputs:
+        problem = controller.build(inp)
+        assert _agree(solve(problem, ("daqp",))[0], solve(problem, ("daqp",), plain=True)[0])
+
+
+def test_closed_form_of_one_variable_is_the_solvers_answer():
+    rng = np.random.default_rng(12)
+    for i in range(500):
+        problem = _random_problem(rng, 1, int(rng.integers(1, 30)), bounds=i % 3 == 0)
+        x, name, _, _ = solve(problem, ("daqp",))
+        assert name == "closed form"
+        assert _agree(x, solve(problem, ("daqp",), plain=True)[0])
+
+
+def test_an_infeasible_problem_of_one_variable_is_left_to_the_solvers():
+    problem = QPProblem(np.eye(1), np.zeros(1), np.array([[1.0], [-1.0], [0.0]]), np.array([1.0, -2.0, 0.0]), None, None)
+    assert problem.violation(solver_module._scalar(problem)) > 1e-7  # x ≤ 1 and x ≥ 2: the check rejects it
+    with pytest.raises(QPError, match="daqp: exit flag"):
+        solve(problem, ("daqp",))
+    zero_row = QPProblem(np.eye(1), np.zeros(1), np.array([[0.0]]), np.array([-1.0]), None, None)  # 0 ≤ −1
+    with pytest.raises(QPError):
+        solve(zero_row, ("daqp",))
+
+
+def test_residual_check_is_the_plain_one():
+    rng = np.random.default_rng(13)
+    for i in range(300):
+        problem = _random_problem(rng, int(rng.integers(1, 11)), int(rng.integers(0, 41)), bounds=i % 4 != 0)
+        if problem.G is None and problem.lb is None:
+            continue
+        x = rng.normal(size=len(problem.q))
+        assert problem.violation(x) == _plain_violation(problem, x)
+    problem = _random_problem(rng, 3, 5, bounds=True)
+    assert np.isnan(problem.violation(np.array([0.0, np.nan, 0.0])))  # the solve rejects it
+
+
+def test_a_daqp_answer_that_fails_the_check_falls_back(monkeypatch):
+    problem = _random_problem(np.random.default_rng(14), 6, 20, bounds=True)
+    daqp_solve = solver_module.daqp.solve
+
+    def off_by_one(*args, **kwargs):
+        x, fval, exitflag, info = daqp_solve(*args, **kwargs)
+        return x + 1.0, fval, exitflag, info
+
+    monkeypatch.setattr(solver_module.daqp, "solve", off_by_one)
+    x, name, failures, _ = solve(problem, ("daqp", "proxqp"))
+    assert (name, failures) == ("proxqp", 1) and problem.violation(x) <= 1e-7
+    with pytest.raises(QPError, match="daqp: constraint violation"):
+        solve(problem, ("daqp",))
