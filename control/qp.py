@@ -103,17 +103,17 @@ class QPController:
         lay = self.layout(inp.J_cam.shape[1])
         H = np.zeros((lay.nx, lay.nx))
         c = np.zeros(lay.nx)
-        shared = None
-        for task in self._tasks(1):
-            if self.priority == "strict" and len(task.stages) > 1:  # kept for stage 2: computed once
-                Ht, ct = np.zeros((lay.nx, lay.nx)), np.zeros(lay.nx)
-                task.contribute(Ht, ct, inp, lay)
-                H += Ht
-                c += ct
-                shared = (Ht, ct) if shared is None else (shared[0] + Ht, shared[1] + ct)
-            else:
-                task.contribute(H, c, inp, lay)
-        self._shared = shared
+        tasks = self._tasks(1)
+        self._shared = None
+        if self.priority == "strict":  # the terms of both stages first, kept for stage 2: computed once
+            both = [t for t in tasks if len(t.stages) > 1]
+            if both:
+                for task in both:
+                    task.contribute(H, c, inp, lay)
+                self._shared = (H.copy(), c.copy())
+                tasks = [t for t in tasks if len(t.stages) == 1]
+        for task in tasks:
+            task.contribute(H, c, inp, lay)
         box = _box_template(lay).copy()  # rows lb, ub
         rows = [r for family in self.constraints if (r := family.constrain(box, inp, lay)) is not None]
         G = h = None
@@ -125,12 +125,14 @@ class QPController:
 
     def second_stage(self, problem: QPProblem, x1: np.ndarray, inp: StepInput) -> tuple[QPProblem, np.ndarray] | None:
         """Stage 2 of the strict problem (after :meth:`build` of the same step) as a QP in z, x = x₁* + N z,
-        with N; None if A leaves no freedom."""
+        with N; None if A leaves no freedom. With H₂, c₂ stage 2's terms: P = Nᵀ H₂ N and
+        q = Nᵀ (H₂ x₁* + c₂) (the gradient at x₁*; σ is kept, so only the (q̇, ζ) rows of H₂ x₁* + c₂ enter)."""
         lay = self._layout
         nz = lay.nv + 1
+        lb, ub = problem.lb[:nz], problem.ub[:nz]
         feature = next(t for t in self.tasks if isinstance(t, FeatureTask))
         A = feature.matrix(inp, lay)
-        fixed = np.flatnonzero(problem.lb[:nz] == problem.ub[:nz])
+        fixed = (lb == ub).nonzero()[0]
         if len(fixed):
             A = np.vstack((A, np.eye(nz)[fixed]))
         if A.shape[0] < nz:
@@ -147,36 +149,39 @@ class QPController:
         for task in self._tasks(2):
             if 1 not in task.stages:
                 task.contribute(H2, c2, inp, lay)
-        HN = H2[:nz, :nz].dot(N)
-        P = N.T.dot(HN)
-        q = HN.T.dot(x1[:nz]) + N.T.dot(c2[:nz] + H2[:nz, nz:].dot(x1[nz:]))
-        x1z = x1[:nz]
+        P = N.T.dot(H2[:nz, :nz].dot(N))
+        g = H2[:nz].dot(x1)
+        g += c2[:nz]
+        q = N.T.dot(g)
         m = 0 if problem.G is None else len(problem.h)
         G = np.empty((2 * nz + m, N.shape[1]))
         h = np.empty(2 * nz + m)
         G[:nz] = N  # lb ≤ x₁* + N z ≤ ub as rows over z
         np.negative(N, out=G[nz:2 * nz])
-        np.subtract(problem.ub[:nz], x1z, out=h[:nz])
-        np.subtract(x1z, problem.lb[:nz], out=h[nz:2 * nz])
+        x1z = x1[:nz]
+        np.subtract(ub, x1z, out=h[:nz])
+        np.subtract(x1z, lb, out=h[nz:2 * nz])
         if len(fixed):  # N keeps them
             G[fixed] = G[nz + fixed] = 0.0
             h[fixed] = h[nz + fixed] = _FREE
         if m:
             problem.G[:, :nz].dot(N, out=G[2 * nz:])
             np.subtract(problem.h, problem.G.dot(x1), out=h[2 * nz:])
-        np.clip(h, 0.0, _FREE, out=h)  # x₁* meets the rows to the solver's tolerance: z = 0 is feasible
+        np.maximum(h, 0.0, out=h)  # x₁* meets the rows to the solver's tolerance: z = 0 is feasible
+        np.minimum(h, _FREE, out=h)
         return QPProblem(P, q, G, h, None, None), N
 
-    def solve(self, inp: StepInput) -> tuple[QPProblem, np.ndarray, str, int, float]:
-        """(stage-1 or weighted problem, x, solver, solvers failed, solve time)."""
+    def solve(self, inp: StepInput, plain: bool = False) -> tuple[QPProblem, np.ndarray, str, int, float]:
+        """(stage-1 or weighted problem, x, solver, solvers failed, solve time); ``plain``: every stage
+        through qpsolvers (:func:`.solver.solve`), the reference of the fast paths."""
         problem = self.build(inp)
-        x, solver, failures, elapsed = solve(problem, self.solvers)
+        x, solver, failures, elapsed = solve(problem, self.solvers, plain=plain)
         if self.priority == "strict":
             stage = self.second_stage(problem, x, inp)
             if stage is not None:
                 problem2, N = stage
                 try:
-                    z, _, failures2, elapsed2 = solve(problem2, self.solvers)
+                    z, _, failures2, elapsed2 = solve(problem2, self.solvers, plain=plain)
                 except QPError:  # x₁* is a valid answer: only the secondary objectives are lost this step
                     failures2, elapsed2, z = len(self.solvers), 0.0, None
                 failures += failures2
@@ -188,7 +193,8 @@ class QPController:
                     # onto the box: stage 2 meets its rows to the solver's tolerance (1e-9), and 1e-9 rad/s
                     # past a joint's bound at every step of a joint held on it adds up to a position 3e-11
                     # past the limit (the change of A x is of the same order)
-                    np.clip(x[:nz], problem.lb[:nz], problem.ub[:nz], out=x[:nz])
+                    np.maximum(x[:nz], problem.lb[:nz], out=x[:nz])
+                    np.minimum(x[:nz], problem.ub[:nz], out=x[:nz])
         return problem, x, solver, failures, elapsed
 
     def decode(self, x: np.ndarray, inp: StepInput, problem: QPProblem) -> Command:

@@ -32,16 +32,22 @@ class FeatureTask:
     def __post_init__(self) -> None:
         object.__setattr__(self, "gain", as_gain(self.gain))
 
+    def _transposed(self, inp: StepInput, lay: Layout, extra: int = 0) -> np.ndarray:
+        """Aᵀ ((nv + 1) × m) in the first rows of a C array with ``extra`` rows left to fill below it."""
+        At = np.empty((lay.nv + 1 + extra, len(inp.s_tilde)))
+        inp.J_cam.T.dot(inp.J_s.T, out=At[:lay.nv])
+        np.multiply(inp.s_f, inp.f, out=At[lay.nv])
+        return At
+
     def matrix(self, inp: StepInput, lay: Layout) -> np.ndarray:
-        """A = [Ĵ J_cam | f s_f] (m × (nv + 1)): the task's Jacobian over (q̇, ζ)."""
-        return np.column_stack((inp.J_s.dot(inp.J_cam), inp.s_f * inp.f))
+        """A = [Ĵ J_cam | f s_f] (m × (nv + 1)): the task's Jacobian over (q̇, ζ); column-major (the
+        transpose of Aᵀ's array), as LAPACK reads it."""
+        return self._transposed(inp, lay).T
 
     def contribute(self, H: np.ndarray, c: np.ndarray, inp: StepInput, lay: Layout) -> None:
         nz = lay.nv + 1
         s = inp.s_tilde
-        At = np.empty((nz + 1, len(s)))  # rows: A = [Ĵ J_cam | f s_f] transposed, then λ s̃
-        inp.J_cam.T.dot(inp.J_s.T, out=At[:lay.nv])
-        np.multiply(inp.s_f, inp.f, out=At[lay.nv])
+        At = self._transposed(inp, lay, 1)  # rows: Aᵀ, then λ s̃
         np.multiply(s, self.gain(math.sqrt(s.dot(s))), out=At[nz])
         M = At[:nz].dot(At.T)  # [AᵀA | Aᵀλs̃], b = −λ s̃
         if self.weight != 1.0:

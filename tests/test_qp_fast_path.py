@@ -1,11 +1,13 @@
 """The QP's fast paths against the plain forms they replace: daqp through its own interface and the
-closed-form one-variable solve against qpsolvers (to 1e-9), the residual check against its plain
-formula."""
+closed-form one-variable solve against qpsolvers (to 1e-9), the residual check and the stage-2 problem
+against their plain formulas (to 1e-12), and the controller's step against its all-qpsolvers form."""
 
+import dataclasses
 import operator
 
 import numpy as np
 import pytest
+from scipy.linalg import lapack
 
 import zoomvs.control.solver as solver_module
 from zoomvs.control import QPError, QPProblem, solve
@@ -111,3 +113,58 @@ def test_a_daqp_answer_that_fails_the_check_falls_back(monkeypatch):
     assert (name, failures) == ("proxqp", 1) and problem.violation(x) <= 1e-7
     with pytest.raises(QPError, match="daqp: constraint violation"):
         solve(problem, ("daqp",))
+
+
+def _plain_second_stage(controller, problem: QPProblem, x1: np.ndarray, inp) -> tuple[QPProblem, np.ndarray]:
+    """Stage 2 as first written: A by columns, an SVD, P = Nᵀ H₂ N, q = (H₂ N)ᵀ x₁ + Nᵀ (c₂ + H₂,σ x₁,σ)."""
+    lay = controller.layout(inp.J_cam.shape[1])
+    nz = lay.nv + 1
+    A = np.column_stack((inp.J_s.dot(inp.J_cam), inp.s_f * inp.f))
+    fixed = np.flatnonzero(problem.lb[:nz] == problem.ub[:nz])
+    if len(fixed):
+        A = np.vstack((A, np.eye(nz)[fixed]))
+    sv, Vt = lapack.dgesdd(A, compute_uv=1, full_matrices=0)[1:3]
+    N = Vt[int(np.count_nonzero(sv > 1e-10 * sv[0])):].T
+    H2, c2 = np.zeros((lay.nx, lay.nx)), np.zeros(lay.nx)
+    for task in controller.objectives:
+        if 2 in task.stages:
+            task.contribute(H2, c2, inp, lay)
+    HN = H2[:nz, :nz].dot(N)
+    q = HN.T.dot(x1[:nz]) + N.T.dot(c2[:nz] + H2[:nz, nz:].dot(x1[nz:]))
+    G = np.vstack((N, -N, problem.G[:, :nz].dot(N)))
+    h = np.concatenate((problem.ub[:nz] - x1[:nz], x1[:nz] - problem.lb[:nz], problem.h - problem.G.dot(x1)))
+    G[fixed] = G[nz + fixed] = 0.0
+    h[fixed] = h[nz + fixed] = 1e30
+    return QPProblem(N.T.dot(HN), q, G, np.clip(h, 0.0, 1e30), None, None), N
+
+
+@pytest.mark.parametrize("name", ["panda-qp-margin", "ur5-qp-outside"])
+def test_stage_two_is_the_plain_stage_two(name):
+    """The same problem in z up to the basis of the null space (N = N_plain Q, Q orthogonal when the null
+    space has more than one direction): P = Qᵀ P_plain Q, q = Qᵀ q_plain, G = G_plain Q, h = h_plain."""
+    controller, inputs = _inputs(name, count=20, seed=6)
+    for inp in inputs:
+        problem = controller.build(inp)
+        x1 = solve(problem, controller.solvers, plain=True)[0]
+        fast, N = controller.second_stage(problem, x1, inp)
+        plain, N_plain = _plain_second_stage(controller, problem, x1, inp)
+        Q = N_plain.T @ N
+        assert np.allclose(N_plain @ Q, N, rtol=0, atol=1e-12) and np.allclose(Q.T @ Q, np.eye(len(Q)), atol=1e-12)
+        scale = 1.0 + np.abs(plain.P).max() + np.abs(plain.q).max()
+        assert np.allclose(fast.P, Q.T @ plain.P @ Q, rtol=0, atol=1e-12 * scale)
+        assert np.allclose(fast.q, Q.T @ plain.q, rtol=0, atol=1e-12 * scale)
+        assert np.allclose(fast.G, plain.G @ Q, rtol=0, atol=1e-12 * (1.0 + np.abs(plain.G).max()))
+        assert np.allclose(fast.h, plain.h, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["panda-qp-margin", "ur5-qp-outside"])
+@pytest.mark.parametrize("priority", ["strict", "weighted"])
+def test_the_step_with_the_fast_paths_is_the_plain_step(name, priority):
+    controller, inputs = _inputs(name, count=20, seed=7)
+    controller = dataclasses.replace(controller, priority=priority)
+    for inp in inputs:
+        problem, x, solver, failures, _ = controller.solve(inp)
+        problem_plain, x_plain, solver_plain, failures_plain, _ = controller.solve(inp, plain=True)
+        assert (solver, failures) == (solver_plain, failures_plain) == ("daqp", 0)
+        assert np.array_equal(problem.P, problem_plain.P) and np.array_equal(problem.h, problem_plain.h)
+        assert _agree(x, x_plain)
