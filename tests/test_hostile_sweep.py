@@ -33,6 +33,17 @@ f_mm = [12.0, 16.0]
 [run]
 t_max = 0.2
 """
+NAMED = """base = "paper-sim2"
+[factors]
+depth = ["fixed"]
+[run]
+t_max = 0.2
+[[start]]
+name = "yaw"
+rotvec = [0.0, 0.0, 0.5]
+goal_position_in_camera = [0.3, 0.0, -0.2]
+f_mm = 12.0
+"""  #: a sweep of one named start
 PARENT = 'extends = "paper-sim2"\n[zoom]\nrho_out = 0.5\n'  #: p.toml
 BASE = 'extends = "p.toml"\n[controller]\ngain = 0.3\n'  #: b.toml, a base experiment on p.toml
 
@@ -41,6 +52,12 @@ def _sweep(old: str, new: str) -> str:
     """The sweep file with ``old`` replaced by ``new``."""
     assert old in SWEEP
     return SWEEP.replace(old, new)
+
+
+def _named(old: str, new: str) -> str:
+    """The named-start sweep file with ``old`` replaced by ``new``."""
+    assert old in NAMED
+    return NAMED.replace(old, new)
 
 
 NO_DISTRIBUTED = pytest.mark.skipif(importlib.util.find_spec("distributed") is None, reason="needs dask.distributed")
@@ -90,7 +107,7 @@ CASES = {
     "a value twice": ({"s.toml": _sweep('depth = ["fixed"]', 'depth = ["fixed", "fixed"]')}, [],
                       "s.toml: factors.depth: value fixed is given twice"),
     "unknown factor": ({"s.toml": _sweep('depth = ["fixed"]', 'colour = ["red"]')}, [],
-                       "s.toml: unknown key 'factors.colour'; allowed in [factors]: controller, zoom,"),
+                       "s.toml: unknown key 'factors.colour'; allowed in [factors]: base, controller, zoom,"),
     # starts
     "seed -1": ({"s.toml": _sweep("seed = 0", "seed = -1")}, [], "s.toml: starts.seed must be a non-negative integer (got -1)"),
     "count 0": ({"s.toml": _sweep("count = 1", "count = 0")}, [], "s.toml: starts.count must be from 1 to 100000 (got 0)"),
@@ -109,6 +126,59 @@ CASES = {
     "f_mm outside the lens": ({"s.toml": _sweep("f_mm = [12.0, 16.0]", "f_mm = [40.0, 60.0]")}, [],
                               "s.toml: starts.f_mm = [40.0, 60.0] mm is outside the lens range of the base experiment paper-sim2 ([5, 50] mm)"),
     "run key nan": ({"s.toml": _sweep("t_max = 0.2", "t_max = nan")}, [], "s.toml: run.t_max must be a finite number (got nan)"),
+    # named starts ([[start]])
+    "named and drawn starts": ({"s.toml": NAMED + SWEEP[SWEEP.index("[starts]"):SWEEP.index("[run]")]}, [],
+                               "s.toml: give the starts either as [starts] (a seeded distribution) or as [[start]] "
+                               "entries (named starts), not both"),
+    "no starts": ({"s.toml": NAMED[:NAMED.index("[[start]]")]}, [],
+                  "s.toml: give the starts either as [starts] (a seeded distribution) or as [[start]] entries "
+                  "(named starts), found neither"),
+    "start a number": ({"s.toml": "start = 3\n" + NAMED[:NAMED.index("[[start]]")]}, [],
+                       "s.toml: start must be a list of [[start]] tables (name, rotvec, goal_position_in_camera, f_mm, bases)"),
+    "start a table": ({"s.toml": NAMED.replace("[[start]]", "[start]")}, [], "s.toml: start must be a list of [[start]] tables"),
+    "named start unknown key": ({"s.toml": _named('name = "yaw"', 'name = "yaw"\ncolour = "red"')}, [],
+                                "s.toml: unknown key 'start[1].colour'; allowed in [[start]]: name, rotvec, "
+                                "goal_position_in_camera, f_mm, bases"),
+    "named start rotvec a string": ({"s.toml": _named("rotvec = [0.0, 0.0, 0.5]", 'rotvec = "yaw"')}, [],
+                                    "s.toml: start[1].rotvec must be 3 numbers (got 'yaw')"),
+    "named start position nan": ({"s.toml": _named("[0.3, 0.0, -0.2]", "[nan, 0.0, -0.2]")}, [],
+                                 "s.toml: start[1].goal_position_in_camera must be finite numbers (got [nan, 0.0, -0.2])"),
+    "named start f_mm missing": ({"s.toml": _named("f_mm = 12.0\n", "")}, [], "s.toml: missing key 'start[1].f_mm'"),
+    "named start f_mm negative": ({"s.toml": _named("f_mm = 12.0", "f_mm = -12.0")}, [],
+                                  "s.toml: start[1].f_mm must be positive (got -12.0)"),
+    "named start without a name": ({"s.toml": _named('name = "yaw"\n', "")}, [], "s.toml: missing key 'start[1].name'"),
+    "named start name a number": ({"s.toml": _named('name = "yaw"', "name = 1")}, [], "s.toml: start[1].name must be a string (got 1)"),
+    "named start name empty": ({"s.toml": _named('name = "yaw"', 'name = " "')}, [], "s.toml: start[1].name must not be empty"),
+    "named start twice": ({"s.toml": NAMED + NAMED[NAMED.index("[[start]]"):]}, [], "s.toml: start[2].name = 'yaw' is given twice"),
+    "named start f_mm outside the lens": ({"s.toml": _named("f_mm = 12.0", "f_mm = 60.0")}, [],
+                                          "s.toml: start[1] ('yaw') on base paper-sim2: "),
+    "named start f_mm outside the lens, the base's words": ({"s.toml": _named("f_mm = 12.0", "f_mm = 60.0")}, [],
+                                                            "paper-sim2.toml: start.f_mm = 60 mm is outside the lens range [5, 50] mm"),
+    "named start out of reach": ({"s.toml": _named('"paper-sim2"', '"panda-qp"').replace("[0.3, 0.0, -0.2]", "[0.0, 0.0, 2.0]")}, [],
+                                 "panda-qp.toml: [start]: the start camera pose is not reachable by panda within its joint limits"),
+    "named start on another base": ({"s.toml": _named("f_mm = 12.0", 'f_mm = 12.0\nbases = ["panda-qp"]')}, [],
+                                    "s.toml: start[1].bases: 'panda-qp' is not a base of this sweep (paper-sim2)"),
+    "named start on no base": ({"s.toml": _named("f_mm = 12.0", "f_mm = 12.0\nbases = []")}, [],
+                               "s.toml: start[1].bases must name at least one base (leave it out for every base)"),
+    "--starts with named starts": ({"s.toml": NAMED}, ["--starts", "2"],
+                                   "--starts draws starts from a [starts] distribution; s.toml lists named starts ([[start]])"),
+    # the base as a factor, and the sweep's experiment sections
+    "base and factor base": ({"s.toml": _named('depth = ["fixed"]', 'base = ["paper-sim2"]')}, [],
+                             "s.toml: give the base experiment either as base = NAME or as the factor factors.base = "
+                             "[NAME, ...], not both"),
+    "no base": ({"s.toml": _named('base = "paper-sim2"\n', "")}, [],
+                "s.toml: give the base experiment either as base = NAME or as the factor factors.base = [NAME, ...], found neither"),
+    "factor base a number": ({"s.toml": _named('base = "paper-sim2"\n', "").replace('depth = ["fixed"]', "base = [3]")}, [],
+                             "s.toml: factors.base: value must be a string (got 3)"),
+    "factor base nosuch": ({"s.toml": _named('base = "paper-sim2"\n', "").replace('depth = ["fixed"]', 'base = ["paper-sim2", "nosuch"]')},
+                           [], "s.toml: base = 'nosuch': unknown experiment 'nosuch'"),
+    "factor base twice": ({"s.toml": _named('base = "paper-sim2"\n', "").replace('depth = ["fixed"]', 'base = ["paper-sim2", "paper-sim2"]')},
+                          [], "s.toml: factors.base: value paper-sim2 is given twice"),
+    "plant dofs 5": ({"s.toml": NAMED + "[plant]\ndofs = 5\n"}, [], "s.toml: plant.dofs must be one of 4, 6 (got 5)"),
+    "controller gain nan": ({"s.toml": NAMED + "[controller]\ngain = nan\n"}, [], "s.toml: controller.gain"),
+    "sweep section unknown key": ({"s.toml": NAMED + "[controller]\ngian = 0.3\n"}, [],
+                                  "s.toml: unknown key 'controller.gian'; allowed in [controller]: law, gain,"),
+    "sweep section scene": ({"s.toml": NAMED + "[scene]\nscale = 2.0\n"}, [], "s.toml: unknown section [scene]; allowed: factors,"),
     # options
     "--workers -1": ({"s.toml": SWEEP}, ["--workers", "-1"], "--workers must be 0 (all cores) or a number of processes (got -1)"),
     "--workers abc": ({"s.toml": SWEEP}, ["--workers", "abc"], "argument --workers: invalid int value: 'abc'"),

@@ -230,11 +230,15 @@ def test_a_store_whose_rows_lack_the_new_columns_is_not_mixed(tmp_path, capsys):
     assert header["columns"][-2:] == ["retreat_mm", "time_to_converge_s"]
     rows = [json.loads(line) for line in lines[1:]]
     assert all(isinstance(r["retreat_mm"], float) and r["time_to_converge_s"] is None for r in rows)  # 1 s: not settled
-    del header["columns"]  # as written before the columns existed
+    columns = header.pop("columns")  # as written before the columns existed
     store.write_text("\n".join([json.dumps(header), *lines[1:]]) + "\n")
     assert main(["sweep", str(path), "--workers", "1", "--quiet", "--out", str(tmp_path / "o")]) == 2
-    assert (f"{store} was written before its rows had the columns retreat_mm, time_to_converge_s; refusing to mix "
-            f"results") in capsys.readouterr().err
+    assert (f"{store} was written before its rows had the columns start_name, retreat_mm, time_to_converge_s; refusing "
+            f"to mix results") in capsys.readouterr().err
+    header["columns"] = [c for c in columns if c != "start_name"]  # as written before start names
+    store.write_text("\n".join([json.dumps(header), *lines[1:]]) + "\n")
+    assert main(["sweep", str(path), "--workers", "1", "--quiet", "--out", str(tmp_path / "o")]) == 2
+    assert f"{store} was written before its rows had the columns start_name; refusing" in capsys.readouterr().err
 
 
 def test_the_space_factor_selects_the_moment_space_with_its_angle():

@@ -1,11 +1,12 @@
 """Monte-Carlo ablation sweeps: every (variant, start) of a sweep definition, on any
 ``concurrent.futures.Executor`` (inline, local processes, or a Dask cluster's executor).
 
-A sweep file (TOML) names a base experiment, factors (each a list of values; the variants are their
-cartesian product) and a seeded start distribution (relative start poses and initial focal lengths,
-identical across variants: the comparison is paired). Each finished run is appended as one JSON line to
-the sweep's results store (``results.jsonl``, written with a single O_APPEND write and fsync), so an
-interrupted sweep restarted with the same definition skips what is done and loses nothing.
+A sweep file (TOML) names a base experiment (or several, as the factor ``base``), factors (each a list
+of values; the variants are their cartesian product) and its starts, identical across variants (the
+comparison is paired): a seeded distribution (``[starts]``) or a list of named starts (``[[start]]``).
+Each finished run is appended as one JSON line to the sweep's results store (``results.jsonl``, written
+with a single O_APPEND write and fsync), so an interrupted sweep restarted with the same definition skips
+what is done and loses nothing.
 
 Success is defined once, by :data:`SUCCESS`, here and in the report.
 """
@@ -30,7 +31,7 @@ import numpy as np
 from . import catalog
 from .config import SCHEMA as EXPERIMENT_SCHEMA
 from .errors import ConfigError, ZoomvsError
-from .schema import REQUIRED, integer, string, validate, vector
+from .schema import REQUIRED, integer, number, string, string_list, validate, vector
 
 #: factor name -> value -> experiment overrides (section -> key -> value)
 FACTORS: dict[str, dict[Any, dict[str, dict[str, Any]]]] = {
@@ -50,14 +51,24 @@ NUMERIC_FACTORS = {"pixel_noise": ("sensing", "pixel_noise_px"), "quantization":
                    "u0_offset": ("calibration", "u0_offset_px"), "v0_offset": ("calibration", "v0_offset_px"),
                    "skew": ("calibration", "skew_deg"), "f_scale": ("calibration", "f_scale")}
 
+#: the experiment sections a sweep may set for every run (its [run] keys: time step, time limit, tolerances;
+#: [plant] dofs, [controller] gain, ...): all but the scene, the goal, the start and the paper's figures
+SECTIONS = tuple(s for s in EXPERIMENT_SCHEMA if s not in ("", "scene", "goal", "start", "paper"))
+#: a named start ([[start]]): its pose relative to the desired camera, with goal_position_in_camera in units
+#: of the base's scene (multiplied by its [scene] scale: the same relative motion on every base), f, and the
+#: bases it runs on (by default every one: a start out of one arm's reach runs on the others)
+NAMED_START = {"name": (string, REQUIRED), "rotvec": (vector(3), np.zeros(3)),
+               "goal_position_in_camera": (vector(3), np.zeros(3)), "f_mm": (number(positive=True), REQUIRED),
+               "bases": (string_list, None)}
+
 SCHEMA = {
-    "": {"description": (string, ""), "base": (string, REQUIRED)},
-    "factors": {name: (lambda value, where: value, None) for name in [*FACTORS, *NUMERIC_FACTORS]},
+    "": {"description": (string, ""), "base": (string, None)},  # and [[start]] entries: NAMED_START
+    "factors": {name: (lambda value, where: value, None) for name in ["base", *FACTORS, *NUMERIC_FACTORS]},
     "starts": {"count": (integer(), REQUIRED), "seed": (integer(non_negative=True), 0), "rotvec_min": (vector(3), REQUIRED),
                "rotvec_max": (vector(3), REQUIRED), "position_min": (vector(3), REQUIRED),
                "position_max": (vector(3), REQUIRED), "f_mm": (vector(2, positive=True), REQUIRED)},
-    #: any key of an experiment's [run] (time step, time limit, tolerances), applied to every run
-    "run": {key: (check, None) for key, (check, _) in EXPERIMENT_SCHEMA["run"].items()},
+    #: any key of these experiment sections, applied to every run (checked when the base experiment loads)
+    **{section: {key: (check, None) for key, (check, _) in EXPERIMENT_SCHEMA[section].items()} for section in SECTIONS},
 }
 
 SUCCESS = ("a run succeeds when it converged (the true camera pose within tolerance) within its time limit (under "
@@ -65,12 +76,12 @@ SUCCESS = ("a run succeeds when it converged (the true camera pose within tolera
            "lost no point from the image (once all points were inside, none left it) and kept every joint within "
            "its limits")
 
-COLUMNS = ("variant", "start", "seed", "success", "outcome", "message", "err_translation_mm", "err_rotation_rad",
+COLUMNS = ("variant", "start", "start_name", "seed", "success", "outcome", "message", "err_translation_mm", "err_rotation_rad",
            "steady_translation_mm", "steady_rotation_rad",
            "time_s", "min_delta_px", "time_outside_image_s", "time_lost_s", "time_outside_margin_s", "joint_limit_steps",
            "final_f_mm", "slack_time_s", "solver_failures", "wall_s", "same_run_as", "retreat_mm", "time_to_converge_s")
-#: the columns of a store whose header does not record them (written before retreat and time to converge)
-UNRECORDED_COLUMNS = [c for c in COLUMNS if c not in ("retreat_mm", "time_to_converge_s")]
+#: the columns of a store whose header does not record them (written before retreat, time to converge and start names)
+UNRECORDED_COLUMNS = [c for c in COLUMNS if c not in ("retreat_mm", "time_to_converge_s", "start_name")]
 MAX_STARTS = 100_000  #: starts per variant at most (a larger count would only exhaust the memory while drawing them)
 
 
@@ -78,21 +89,51 @@ MAX_STARTS = 100_000  #: starts per variant at most (a larger count would only e
 class Sweep:
     name: str
     path: Path
-    base: str
+    bases: tuple[str, ...]  #: the base experiment, or the values of the factor base
     factors: dict[str, list]
-    starts: list[dict[str, Any]]  #: one dict of start overrides per start id
+    starts: list[dict[str, Any]]  #: per start id: its start overrides ("start") and, if named, its "name"
     run: dict[str, Any]  #: [run] keys overriding the base experiment's
     digest: str  #: hash of the definition, its files and the zoomvs version: a results store belongs to one
     version: str  #: of zoomvs
-    files: tuple[tuple[str, str], ...]  #: (name, content hash) of the sweep file and each file of its base experiment
+    files: tuple[tuple[str, str], ...]  #: (name, content hash) of the sweep file and each file of its base experiments
+    sections: dict[str, dict[str, Any]]  #: the other experiment sections' keys (plant, controller, ...) for every run
+    scales: dict[str, float]  #: base -> its [scene] scale (the unit of a named start's position)
+
+    @property
+    def base(self) -> str:
+        """The base experiment(s), as a listing names them."""
+        return ", ".join(self.bases)
+
+    @property
+    def named(self) -> bool:
+        """Whether the starts are named ([[start]]) rather than drawn ([starts])."""
+        return "name" in self.starts[0]
+
+    def base_of(self, variant: dict[str, Any]) -> str:
+        return variant.get("base", self.bases[0])
+
+    def start_of(self, variant: dict[str, Any], start_id: int) -> dict[str, Any]:
+        """A start's overrides on a variant's base: a named start's position in the units of its scene."""
+        start = self.starts[start_id]
+        return _on_scene(start, self.scales[self.base_of(variant)]) if self.named else start
 
     @property
     def variants(self) -> list[dict[str, Any]]:
         names = list(self.factors)
         return [dict(zip(names, values)) for values in itertools.product(*(self.factors[n] for n in names))]
 
+    def runs_on(self, variant: dict[str, Any], start_id: int) -> bool:
+        """Whether a start runs on a variant's base (a named start may name the bases it runs on)."""
+        return self.base_of(variant) in self.starts[start_id].get("bases", self.bases)
+
     def tasks(self) -> list[tuple[str, dict[str, Any], int]]:
-        return [(variant_name(v), v, s) for v in self.variants for s in range(len(self.starts))]
+        return [(variant_name(v), v, s) for v in self.variants for s in range(len(self.starts)) if self.runs_on(v, s)]
+
+
+def _on_scene(start: dict[str, Any], scale: float) -> dict[str, Any]:
+    """A named start with its position (in scene units) in metres of a scene of that scale."""
+    position = [x * scale for x in start["start"]["goal_position_in_camera"]]
+    return {**start, "start": {**start["start"], "goal_position_in_camera": position}}
 
 
 def variant_name(variant: dict[str, Any]) -> str:
@@ -105,22 +146,44 @@ def _spelled(value: Any) -> str:
 
 
 def load_sweep(path: str | Path, count: int | None = None) -> Sweep:
-    """Read and validate a sweep file and its base experiment; ``count`` overrides the number of starts.
+    """Read and validate a sweep file and its base experiments; ``count`` overrides the number of drawn starts.
     Every bad input is a ConfigError naming the file and the key."""
     path = catalog.locate(str(path), "zoomvs.experiments", "sweep", sub="sweeps")
     data = catalog.read_toml(path)
-    cfg = validate(data, path, SCHEMA)
+    named = "start" in data
+    if named == ("starts" in data):
+        raise ConfigError(f"{path}: give the starts either as [starts] (a seeded distribution) or as [[start]] "
+                          f"entries (named starts), " + ("not both" if named else "found neither"))
+    if named and count is not None:
+        raise ConfigError(f"--starts draws starts from a [starts] distribution; {path} lists named starts ([[start]])")
+    starts = _named_starts(data.pop("start"), path) if named else []
+    cfg = validate(data, path, {s: v for s, v in SCHEMA.items() if not (named and s == "starts")})
     factors = _factors(data.get("factors", {}), path)
-    starts = _starts(cfg["starts"], count, path)
+    if ("base" in factors) == (cfg[""]["base"] is not None):
+        raise ConfigError(f"{path}: give the base experiment either as base = NAME or as the factor "
+                          f"factors.base = [NAME, ...], " + ("not both" if "base" in factors else "found neither"))
+    bases = tuple(factors.get("base", [cfg[""]["base"]]))
     run = dict(data.get("run", {}))
-    base = cfg[""]["base"]
-    paths = [path, *_base_files(base, run, cfg["starts"]["f_mm"], path)]
+    sections = {s: dict(data[s]) for s in SECTIONS if s != "run" and s in data}
+    for i, start in enumerate(starts, 1):
+        for base in start.get("bases", []):
+            if base not in bases:
+                raise ConfigError(f"{path}: start[{i}].bases: {base!r} is not a base of this sweep ({', '.join(bases)})")
+    if not named:
+        starts = _starts(cfg["starts"], count, path)
+    paths, scales = [path], {}
+    for base in bases:
+        taken = [(i, s) for i, s in enumerate(starts, 1) if base in s.get("bases", [base])] if named else cfg["starts"]["f_mm"]
+        files, scales[base] = _base_files(base, {"run": run, **sections}, taken, path)
+        paths += [f for f in files if f not in paths]
     files = tuple((_label(f), hashlib.sha256(f.read_bytes()).hexdigest()[:16]) for f in paths)
     version = _version()
-    definition = json.dumps({"base": base, "factors": factors, "starts": starts, "run": run, "version": version,
-                             "files": [digest for _, digest in files]}, sort_keys=True)
-    return Sweep(path.stem, path, base, factors, starts, run, hashlib.sha256(definition.encode()).hexdigest()[:16],
-                 version, files)
+    definition = {"base": cfg[""]["base"], "factors": factors, "starts": starts, "run": run, "version": version,
+                  "files": [digest for _, digest in files]}
+    if sections:
+        definition["sections"] = sections
+    digest = hashlib.sha256(json.dumps(definition, sort_keys=True).encode()).hexdigest()[:16]
+    return Sweep(path.stem, path, bases, factors, starts, run, digest, version, files, sections, scales)
 
 
 def _factors(given: dict[str, Any], path: Path) -> dict[str, list]:
@@ -132,13 +195,15 @@ def _factors(given: dict[str, Any], path: Path) -> dict[str, list]:
             if name in NUMERIC_FACTORS:
                 section, key = NUMERIC_FACTORS[name]
                 EXPERIMENT_SCHEMA[section][key][0](value, f"{path}: factors.{name}: value")
+            elif name == "base":  # an experiment's name or file, loaded with the starts
+                string(value, f"{path}: factors.base: value")
             elif not any(type(value) is type(known) and value == known for known in FACTORS[name]):
                 raise ConfigError(f"{path}: factors.{name}: value {value!r} does not exist; allowed: "
                                   f"{', '.join(map(_spelled, FACTORS[name]))}")
             if value in values[:i]:
                 raise ConfigError(f"{path}: factors.{name}: value {_spelled(value)} is given twice")
     if not given:
-        raise ConfigError(f"{path}: [factors] is empty; give at least one factor ({', '.join([*FACTORS, *NUMERIC_FACTORS])})")
+        raise ConfigError(f"{path}: [factors] is empty; give at least one factor ({', '.join(['base', *FACTORS, *NUMERIC_FACTORS])})")
     return dict(given)
 
 
@@ -160,21 +225,66 @@ def _starts(st: dict[str, Any], count: int | None, path: Path) -> list[dict[str,
                        "f_mm": float(np.round(rng.uniform(*st["f_mm"]), 6)), "q": None}} for _ in range(n)]
 
 
-def _base_files(base: str, run: dict[str, Any], f_mm: np.ndarray, path: Path) -> list[Path]:
-    """The files that define the base experiment, once it is known to load under the sweep's [run] keys and
-    its lens to cover the starts' focal lengths."""
+def _named_starts(given: Any, path: Path) -> list[dict[str, Any]]:
+    """The [[start]] entries, each key checked (:data:`NAMED_START`), the names non-empty and distinct."""
+    if not (isinstance(given, list) and given and all(isinstance(entry, dict) for entry in given)):
+        raise ConfigError(f"{path}: start must be a list of [[start]] tables ({', '.join(NAMED_START)})")
+    if len(given) > MAX_STARTS:
+        raise ConfigError(f"{path}: {len(given)} [[start]] entries; at most {MAX_STARTS}")
+    starts: list[dict[str, Any]] = []
+    for i, entry in enumerate(given, 1):
+        where = f"start[{i}]"
+        for key in entry:
+            if key not in NAMED_START:
+                raise ConfigError(f"{path}: unknown key '{where}.{key}'; allowed in [[start]]: {', '.join(NAMED_START)}")
+        values = {}
+        for key, (check, default) in NAMED_START.items():
+            if key in entry:
+                values[key] = check(entry[key], f"{path}: {where}.{key}")
+            elif default is REQUIRED:
+                raise ConfigError(f"{path}: missing key '{where}.{key}'")
+            else:
+                values[key] = default
+        name = values["name"]
+        if not name.strip():
+            raise ConfigError(f"{path}: {where}.name must not be empty")
+        if name in [s["name"] for s in starts]:
+            raise ConfigError(f"{path}: {where}.name = {name!r} is given twice")
+        if values["bases"] is not None and not values["bases"]:
+            raise ConfigError(f"{path}: {where}.bases must name at least one base (leave it out for every base)")
+        starts.append({"name": name, "start": {"rotvec": values["rotvec"].tolist(),
+                                               "goal_position_in_camera": values["goal_position_in_camera"].tolist(),
+                                               "f_mm": values["f_mm"], "q": None},
+                       **({"bases": values["bases"]} if values["bases"] is not None else {})})
+    return starts
+
+
+def _base_files(base: str, overrides: dict[str, dict[str, Any]], starts: np.ndarray | list[tuple[int, dict[str, Any]]],
+                path: Path) -> tuple[list[Path], float]:
+    """The files that define a base experiment and its [scene] scale, once it is known to load under the
+    sweep's sections and to take its starts: each named start that runs on it, (number, start) (a reachable
+    pose, a focal length of the lens), or a distribution's focal lengths ``starts`` = [min, max] mm within
+    its lens range."""
     from .config import definition_files, load_experiment
 
     try:
         files = definition_files(base)
-        camera = load_experiment(base, overrides={"run": run}).scenario.camera
+        scenario = load_experiment(base, overrides=overrides).scenario
     except ZoomvsError as exc:
         raise ConfigError(f"{path}: base = {base!r}: {exc}") from None
-    lo, hi = camera.f_range
-    if not (lo <= f_mm[0] * 1e-3 and f_mm[1] * 1e-3 <= hi):
-        raise ConfigError(f"{path}: starts.f_mm = {f_mm.tolist()} mm is outside the lens range of the base experiment "
+    scale = scenario.settings["scene"]["scale"]
+    if isinstance(starts, list):
+        for i, start in starts:
+            try:
+                load_experiment(base, overrides={**overrides, "start": _on_scene(start, scale)["start"]})
+            except ZoomvsError as exc:
+                raise ConfigError(f"{path}: start[{i}] ({start['name']!r}) on base {base}: {exc}") from None
+        return files, scale
+    lo, hi = scenario.camera.f_range
+    if not (lo <= starts[0] * 1e-3 and starts[1] * 1e-3 <= hi):
+        raise ConfigError(f"{path}: starts.f_mm = {starts.tolist()} mm is outside the lens range of the base experiment "
                           f"{base} ([{lo * 1e3:g}, {hi * 1e3:g}] mm)")
-    return files
+    return files, scale
 
 
 def _label(path: Path) -> str:
@@ -195,10 +305,14 @@ def _version() -> str:
         return "unknown"
 
 
-def overrides_of(variant: dict[str, Any], run: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    """The experiment overrides (section -> key -> value) of one variant under a sweep's [run] keys."""
-    overrides: dict[str, dict[str, Any]] = {"run": dict(run)}
+def overrides_of(variant: dict[str, Any], run: dict[str, Any],
+                 sections: dict[str, dict[str, Any]] | None = None) -> dict[str, dict[str, Any]]:
+    """The experiment overrides (section -> key -> value) of one variant under a sweep's [run] keys and its
+    other sections (a factor's keys win over theirs)."""
+    overrides: dict[str, dict[str, Any]] = {"run": dict(run), **{s: dict(v) for s, v in (sections or {}).items()}}
     for name, value in variant.items():
+        if name == "base":  # chooses the experiment, overrides nothing in it
+            continue
         if name in NUMERIC_FACTORS:
             section, key = NUMERIC_FACTORS[name]
             overrides.setdefault(section, {})[key] = value
@@ -219,7 +333,8 @@ def same_runs(sweep: Sweep) -> dict[str, str]:
     for variant in sweep.variants:
         name = variant_name(variant)
         try:  # the base experiment's own start: the controller and the settings do not depend on it
-            scenario = load_experiment(sweep.base, overrides=overrides_of(variant, sweep.run)).scenario
+            overrides = overrides_of(variant, sweep.run, sweep.sections)
+            scenario = load_experiment(sweep.base_of(variant), overrides=overrides).scenario
         except ZoomvsError as exc:
             raise ConfigError(f"{sweep.path}: variant {name}: {exc}") from None
         settings = {k: v for k, v in scenario.settings.items() if k not in ("controller", "start")}
@@ -227,22 +342,24 @@ def same_runs(sweep: Sweep) -> dict[str, str]:
     return alias
 
 
-def run_task(base: str, variant: dict[str, Any], start: dict[str, Any], start_id: int, run: dict[str, Any]) -> dict[str, Any]:
+def run_task(base: str, variant: dict[str, Any], start: dict[str, Any], start_id: int, run: dict[str, Any],
+             sections: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
     """One run of a sweep; any error becomes a failed row with its message (the sweep goes on)."""
     from .config import load_experiment
     from .metrics import summarize
     from .simulation import simulate
 
-    overrides = overrides_of(variant, run)
+    overrides = overrides_of(variant, run, sections)
     overrides["start"] = dict(start["start"])  # q: None drops a configured start.q
     overrides.setdefault("sensing", {})["seed"] = start_id  # the same noise draws in every variant: paired
-    row: dict[str, Any] = {"variant": variant_name(variant), "start": start_id, "seed": start_id}
+    row: dict[str, Any] = {"variant": variant_name(variant), "start": start_id, "start_name": start.get("name", ""),
+                           "seed": start_id}
     t0 = time.perf_counter()
     try:
         experiment = load_experiment(base, overrides=overrides)
         summary = summarize(simulate(experiment.scenario))
     except ZoomvsError as exc:
-        return {**row, **{c: None for c in COLUMNS[3:]}, "success": False, "outcome": "error", "message": str(exc),
+        return {**row, **{c: None for c in COLUMNS[4:]}, "success": False, "outcome": "error", "message": str(exc),
                 "wall_s": time.perf_counter() - t0}
     final, joints = summary["final"], summary["joints"]
     joint_steps = joints["steps_outside_limits"] if joints else 0
@@ -411,7 +528,8 @@ def run_sweep(sweep: Sweep, executor: Executor, out_dir: Path, progress: bool = 
                 _progress(finished, len(todo), time.perf_counter() - start)
 
     for variant, s in todo:
-        pending.add(executor.submit(run_task, sweep.base, variant, sweep.starts[s], s, sweep.run))
+        pending.add(executor.submit(run_task, sweep.base_of(variant), variant, sweep.start_of(variant, s), s, sweep.run,
+                                    sweep.sections))
         if len(pending) >= in_flight:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             collect(done)
@@ -478,6 +596,26 @@ def summary_table(rows: Iterable[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def start_table(sweep: Sweep, rows: Iterable[dict[str, Any]]) -> str:
+    """Markdown: one line per (start, variant) of a named-start sweep, start by start, a column per factor:
+    success, outcome, time to converge, retreat, time any point was outside the image, final pose error."""
+    by_run = {(r["variant"], r["start"]): r for r in rows}
+    names = list(sweep.factors)
+    lines = [f"| start | {' | '.join(names)} | success | outcome | time to converge (s) | retreat (mm) | "
+             f"outside the image (s) | final error (mm / rad) |", "|---" * (len(names) + 7) + "|"]
+    g = lambda value: "–" if value is None else f"{value:.3g}"  # noqa: E731
+    for s, start in enumerate(sweep.starts):
+        for variant in sweep.variants:
+            row = by_run.get((variant_name(variant), s))
+            if row is None:
+                continue
+            values = " | ".join(_spelled(variant[n]) for n in names)
+            lines.append(f"| {start['name']} | {values} | {'yes' if row['success'] else 'no'} | {row['outcome']} | "
+                         f"{g(row.get('time_to_converge_s'))} | {g(row['retreat_mm'])} | {g(row['time_outside_image_s'])} | "
+                         f"{g(row['err_translation_mm'])} / {g(row['err_rotation_rad'])} |")
+    return "\n".join(lines)
+
+
 def plot_sweep(rows: list[dict[str, Any]], path: Path) -> Path:
     """Success rate (with its 95 % interval), final error CDF, retreat CDF, smallest δ and time to converge
     (of the runs that settled) per variant."""
@@ -535,7 +673,12 @@ def write_outputs(sweep: Sweep, rows: list[dict[str, Any]], out_dir: Path) -> No
     for row in rows:
         writer.writerow({c: row.get(c) for c in COLUMNS})
     write_text(out_dir / "runs.csv", buffer.getvalue())
-    write_text(out_dir / "summary.md", f"# Sweep {sweep.name}\n\nBase experiment `{sweep.base}`, {len(sweep.starts)} "
-               f"starts per variant (seeded, identical across variants). Success: {SUCCESS}.\n\n{summary_table(rows)}\n\n"
-               f"![sweep](sweep.png)\n")
+    if sweep.named:
+        starts = f"{len(sweep.starts)} named starts per variant ({', '.join(s['name'] for s in sweep.starts)})"
+        per_start = f"## Per start\n\n{start_table(sweep, rows)}\n\n"
+    else:
+        starts, per_start = f"{len(sweep.starts)} starts per variant (seeded, identical across variants)", ""
+    bases = "Base experiment" + ("s" if len(sweep.bases) > 1 else "")
+    write_text(out_dir / "summary.md", f"# Sweep {sweep.name}\n\n{bases} {', '.join(f'`{b}`' for b in sweep.bases)}, "
+               f"{starts}. Success: {SUCCESS}.\n\n{summary_table(rows)}\n\n{per_start}![sweep](sweep.png)\n")
     plot_sweep(rows, out_dir / "sweep.png")
