@@ -104,15 +104,41 @@ def test_a_bad_robot_file_is_refused(tmp_path, old, new, message):
     refused(["run", "e.toml"], tmp_path, message)
 
 
-@pytest.mark.parametrize("space, position, visible", [("three-point-angle", 5.0, 0), ("three-point", 1.5, 2),
-                                                      ("moment", 1.5, 2), ("pixel", 5.0, 0)])
-def test_too_few_points_in_view_at_the_start_is_the_target_lost_outcome(tmp_path, space, position, visible):
+def _far_start(tmp_path, space, position, extra=""):
     path = tmp_path / "e.toml"
     path.write_text(f'extends = "paper-sim1"\n[start]\ngoal_position_in_camera = [{position}, 0.0, -0.1]\n'
-                    f'[features]\nspace = "{space}"\n')
-    run = simulate(load_experiment(str(path)).scenario)
-    assert run.outcome == "target-lost" and f"t = 0.00 s: {space} space: only {visible} points are visible" in run.message
-    assert summarize(run)["points_outside_at_start"] == 12 - visible and np.isnan(run.log.error_norm).all()
+                    f'[features]\nspace = "{space}"\n{extra}')
+    return simulate(load_experiment(str(path)).scenario)
+
+
+@pytest.mark.parametrize("space, needs", [("three-point-angle", 4), ("moment", 3)])
+def test_too_few_points_in_view_at_the_start_wait_for_the_zoom_out(tmp_path, space, needs):
+    """Two of the 12 points in view at 15 mm: the servo cannot run on them, so it holds the camera while the
+    zoom zooms out at its rate limit (10 mm/s), then servos on the points it sees, and converges."""
+    run = _far_start(tmp_path, space, 1.5)
+    s = summarize(run)
+    assert run.events[0] == (f"t = 0.00 s: {space} space: only 2 points are visible (it needs {needs}): the servo "
+                             f"waits while the zoom zooms out at 10 mm/s")
+    assert run.outcome == "converged", run.message
+    assert s["points_outside_at_start"] == 10 and s["time_outside_image_s"] < 0.5
+    waited = np.isnan(run.log.error_norm)
+    assert waited[0] and np.all(run.log.twist[waited] == 0.0)  # the camera stays still while it waits
+    assert np.allclose(np.diff(run.log.f)[waited[:-1]], -10e-3 * run.scenario.dt)
+
+
+@pytest.mark.parametrize("space, visible", [("three-point-angle", 1), ("pixel", 1)])
+def test_too_few_points_in_view_at_the_widest_lens_is_the_target_lost_outcome(tmp_path, space, visible):
+    run = _far_start(tmp_path, space, 5.0)
+    assert run.outcome == "target-lost"
+    assert run.message.startswith(f"t = 1.00 s: {space} space: only {visible} point is visible")
+    assert run.message.endswith("; the lens is at its widest (5 mm)")
+    assert summarize(run)["points_outside_at_start"] == 12 and np.isnan(run.log.error_norm).all()
+
+
+def test_with_a_fixed_zoom_too_few_points_in_view_is_the_target_lost_outcome_at_once(tmp_path):
+    run = _far_start(tmp_path, "moment", 1.5, '[zoom]\npolicy = "fixed"\n')
+    assert run.outcome == "target-lost" and run.message == "t = 0.00 s: moment space: only 2 points are visible (it needs 3)"
+    assert len(run.log.t) == 1 and run.events == []
 
 
 def test_every_point_out_of_view_writes_its_report(tmp_path):

@@ -395,7 +395,8 @@ def load_experiment(name_or_path: str, controller: str | None = None,
         tolerances=Tolerances(run["tol_features"], run["tol_translation"], run["tol_rotation"], run["stall_window"],
                               run["steady_window"], run["stop_fraction"]),
         description=cfg[""]["description"], settings=cfg, robot=robot, estimator=depth["estimator"],
-        sensing=_sensing(cfg, run["dt"], path), camera_model=_camera_model(cfg["calibration"], camera, path))
+        sensing=_sensing(cfg, run["dt"], path), camera_model=_camera_model(cfg["calibration"], camera, path),
+        f_rate_max=f_rate_max)
     try:
         scenario.steps
     except ConfigError as exc:

@@ -87,6 +87,8 @@ class Perception:
         eps_true = 1.0 / P_C[:, 2]
         f_read = self.sensor.read_focal_length(plant.f)
         frame = self.sensor.deliver(k, p_true, eps_true, f_read)
+        if frame is None and self.last is None:
+            raise TargetLost(f"t = {k * sc.dt:.2f} s: no frame with enough points in view yet")
         if frame is not None:
             view = self._frame_view(frame)
             self._update_depth(frame, view, twists, f_rates)
@@ -101,6 +103,13 @@ class Perception:
             p[:, :2] += motion if view.points is None else motion[view.points]
             lin = linearize(view.space, p, self.model.intrinsics(f_read), f_read)
         return Observation(P_C, p, lin, eps_true, p_true, f_read, view.space, view.s_star, view.points)
+
+    def lost(self, k: int) -> None:
+        """Step k had too few points in view to servo (the servo waits): the next frame starts afresh,
+        and the prediction carries no motion over the step."""
+        self.last = None
+        if self.motion is not None:
+            self.motion[k + 1] = self.motion.get(k, np.zeros((len(self.sc.points_W), 2)))
 
     def advance(self, k: int, obs, J_p: np.ndarray, twist: np.ndarray, zeta: float) -> None:
         """Integrate the predicted pixel motion of the points in view over step k (predict only):

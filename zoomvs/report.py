@@ -241,9 +241,9 @@ def summary_lines(summary: dict[str, Any], paper: dict[str, Any] | None) -> list
         lines.append(f"joint limits    smallest margin {j['min_margin_rad']:.4g} rad ({j['closest_joint']}); "
                      f"{j['steps_outside_limits']} steps outside the limits; peak |q̇|/q̇_max = {j['max_speed_ratio']:.2f}; "
                      f"velocity tracking RMS {j['velocity_tracking_rms']:.3g} rad/s")
-    if len(summary["events"]) > 1:  # the view changed: points left the image (and references were replaced)
-        shown = summary["events"][:6]
-        lines.append("in view         " + "; ".join(shown) + (f"; … ({len(summary['events'])} changes)" if len(summary["events"]) > 6 else ""))
+    events = summary["events"]
+    if len(events) > 1 or (events and "all points in view" not in events[0]):  # not all in view at some time
+        lines.append("in view         " + "; ".join(events[:6]) + (f"; … ({len(events)} changes)" if len(events) > 6 else ""))
     if summary["controller"] == "qp":
         lines.append(f"QP              slack used for {summary['slack_time_s']:.2f} s (max σ = {summary['slack_max']:.3g}); "
                      f"{summary['solver_failures']} solver failures; solve time median {summary['qp_solve_time_median_us']:.0f} µs")

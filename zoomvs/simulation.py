@@ -35,7 +35,7 @@ OUTCOMES = {
                  "true camera pose error is within tolerance",
     "pose-mismatch": "the stop test passed but the camera pose is outside tolerance along a direction the feature "
                      "Jacobian cannot see (its numerical null space): the features cannot see the remaining error",
-    "target-lost": "too few target points were in view for the feature space",
+    "target-lost": "too few target points were in view for the feature space, and the zoom could not widen the view",
     "not-settled": "under pixel noise, the steady-state pose error at the time limit is above tolerance",
     "stall": "‖s̃‖ stopped decreasing before the stop test passed, and either the estimated remaining motion "
              "Ĵ⁺s̃ did too or what is left of s̃ lies outside Ĵ's range (a false equilibrium of the servo)",
@@ -155,6 +155,7 @@ class Scenario:
     estimator: str = ""  #: name of the depth estimator make_estimator builds
     sensing: Sensing = field(default_factory=Sensing)  #: what the controller measures of the image and the lens
     camera_model: ZoomCamera | None = None  #: the controller's K̂(f) if it differs from the camera (calibration error)
+    f_rate_max: float = math.inf  #: the lens's zoom-rate limit |ḟ| ≤ ḟ_max (m/s)
 
     @property
     def steps(self) -> int:
@@ -257,7 +258,9 @@ def step_input(sc: Scenario, plant, obs: Observation, s_tilde: np.ndarray, eps_h
 
 def simulate(sc: Scenario, on_step=None) -> Run:
     """Run one scenario to convergence, stall, failure or its time limit. ``on_step(k, plant, p)`` is
-    called after every control step (a live view paces and draws from it)."""
+    called after every control step (a live view paces and draws from it). With too few points in view
+    to servo, the camera is held still while the zoom zooms out (at ρ_unseen within the rate limit);
+    at the lens's widest that is the outcome target-lost."""
     space, tol = sc.space, sc.tolerances
     p_star = sc.desired_image()
     space.validate(p_star, "desired")
@@ -276,6 +279,7 @@ def simulate(sc: Scenario, on_step=None) -> Run:
     outcome, message = "timeout", f"time limit {sc.t_max:g} s reached"
     reducible = 1.0  # of the latest Ĵ⁺s̃ evaluation, for the stall test
     unseen_before = False  # a point was out of view at the step before
+    waiting = False  # too few points in view at the step before: the servo waited for the zoom
     perception = Perception(sc, estimator, s_star)
     space_in_view, k_view = space, 0
     f_min, f_max = sc.camera.f_range
@@ -291,12 +295,28 @@ def simulate(sc: Scenario, on_step=None) -> Run:
         try:
             obs = perception.view(k, plant, log.twist, log.f_rate)
         except TargetLost as exc:
-            outcome, message = "target-lost", str(exc)
             _log_unseen_state(log, k, sc, plant, estimator.eps)
-            break
+            f_wider = _zoom_out(sc, plant.f)
+            if f_wider is None:
+                outcome, message = "target-lost", str(exc)
+                if isinstance(sc.zoom, ZoomRule) and sc.zoom.rho_unseen > 0:
+                    message += f"; the lens is at its widest ({f_min * 1e3:g} mm)"
+                break
+            if not waiting:  # the servo cannot run on too few points: it waits for the zoom-out
+                perception.events.append(f"{exc}: the servo waits while the zoom zooms out at "
+                                         f"{(plant.f - f_wider) / dt * 1e3:.3g} mm/s")
+            waiting, unseen_before, space_in_view = True, True, None  # the stall test starts afresh after the wait
+            perception.lost(k)
+            log.f_rate[k] = (f_wider - plant.f) / dt
+            plant.step(np.zeros(plant.nv), f_wider, dt)
+            if q is not None:
+                log.v[k] = pin.difference(plant.model, log.q[k], plant.q) / dt
+                log.twist[k] = plant.camera_jacobian() @ log.v[k]
+            continue
         except GeometryError as exc:
             outcome, message = "behind-camera", f"t = {k * dt:.2f} s: {exc}"
             break
+        waiting = False
         lin, eps_true, eps_hat = obs.lin, obs.eps_true, estimator.eps
         s_tilde = obs.space.error(lin.s, obs.s_star)
         inp = step_input(sc, plant, obs, s_tilde, eps_hat)
@@ -365,6 +385,15 @@ def simulate(sc: Scenario, on_step=None) -> Run:
     return Run(sc, log, p_star[:, :2], outcome, message, wall, perception.events)
 
 
+def _zoom_out(sc: Scenario, f: float) -> float | None:
+    """The next focal length of a zoom-out at the zoom rule's ρ_unseen within the lens's rate limit, or
+    None if the policy does not zoom out for points out of view or the lens is at its widest."""
+    f_min = sc.camera.f_range[0]
+    if not isinstance(sc.zoom, ZoomRule) or sc.zoom.rho_unseen == 0 or f <= f_min * (1 + 1e-9):
+        return None
+    return max(f * math.exp(-sc.zoom.rho_unseen * sc.dt), f - sc.f_rate_max * sc.dt, f_min)
+
+
 def _zoom_out_event(t: float, unseen: int, f_rate: float, f: float, sc: Scenario) -> str:
     """The run event at the step a point leaves the view: what the zoom does about it."""
     f_min = sc.camera.f_range[0]
@@ -379,7 +408,7 @@ def _zoom_out_event(t: float, unseen: int, f_rate: float, f: float, sc: Scenario
 
 def _log_unseen_state(log: RunLog, k: int, sc: Scenario, plant, eps_hat: np.ndarray) -> None:
     """Log step k, at which too few points are in view to servo: the true state (pose, f, pixels, δ,
-    depths, joints), no features (s̃ is NaN) and no command."""
+    depths, joints), no features (s̃ is NaN) and no camera motion."""
     P_C = points_in_frame(plant.X_WC, sc.points_W)
     p = sc.camera.project(P_C, plant.f)
     log.t[k], log.X_WC[k], log.f[k], log.p[k] = k * sc.dt, plant.X_WC, plant.f, p[:, :2]

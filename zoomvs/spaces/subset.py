@@ -33,7 +33,8 @@ def restrict(space: FeatureSpace, visible: np.ndarray, p_star: np.ndarray, p: np
     takes the best visible triple. Raises GeometryError if too few points are visible or no visible
     triple is well conditioned."""
     if len(visible) < MIN_POINTS[space.name]:
-        raise GeometryError(f"{space.name} space: only {len(visible)} points are visible "
+        seen = f"{len(visible)} point is" if len(visible) == 1 else f"{len(visible)} points are"
+        raise GeometryError(f"{space.name} space: only {seen} visible "
                             f"(it needs {MIN_POINTS[space.name]})")
     if isinstance(space, MomentSpace):
         if not space.with_angle:
