@@ -4,11 +4,15 @@ never a test.
 
 The states (camera pose or joint positions, focal length) of one simulation are replayed in a loop,
 so every part is timed on realistic inputs: kinematics (arm), features and Jacobians, depth update,
-controller (for the QP: assembly and solve separately), and the whole step.
+controller (for the QP: assembly and solve separately), and the whole step. A QP controller's step
+(assembly and every stage) is also timed on the same states in each form — strict and weighted
+priorities, each with the fast paths and through qpsolvers only (``plain``, the step before them) — in
+turn at every step, so that their ratios are measured in one process.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import warnings
 from pathlib import Path
@@ -27,9 +31,20 @@ def _stats(samples_s: np.ndarray) -> str:
     return f"median {np.median(us):8.1f} µs   p90 {np.percentile(us, 90):8.1f} µs"
 
 
-def time_control_step(experiment: str, steps: int = 5000) -> tuple[dict[str, np.ndarray], list]:
+def _qp_forms(controller) -> dict:
+    """The QP step (assembly, then every stage) of ``controller`` in each form, by label."""
+    forms = {}
+    for priority in ("strict", "weighted"):
+        form = dataclasses.replace(controller, priority=priority)
+        forms[priority] = form.solve
+        forms[f"{priority}, plain"] = lambda inp, form=form: form.solve(inp, plain=True)
+    return forms
+
+
+def time_control_step(experiment: str, steps: int = 5000) -> tuple[dict[str, np.ndarray], list, dict[str, np.ndarray]]:
     """Replay the recorded states of one run ``steps`` times in total and time each part of the step.
-    Returns the samples per part and the QP problems met (for the per-solver comparison)."""
+    Returns the samples per part, the QP problems met (for the per-solver comparison) and, for a QP
+    controller, the samples of its step in each form (:func:`_qp_forms`; empty otherwise)."""
     sc = load_experiment(experiment).scenario
     run = simulate(sc)
     log, space = run.log, sc.space
@@ -38,6 +53,9 @@ def time_control_step(experiment: str, steps: int = 5000) -> tuple[dict[str, np.
     is_qp = sc.controller.name == "qp"
     names = ["kinematics", "features+jacobians", "depth update"] + (["qp assembly", "qp solve"] if is_qp else ["control law"])
     parts = {name: np.empty(steps) for name in names + ["whole step"]}
+    forms = _qp_forms(sc.controller) if is_qp else {}
+    labels = list(forms)
+    form_samples = {label: np.empty(steps) for label in labels}
     problems, prev, clock = [], None, time.perf_counter
     arm = log.q.shape[1] > 0
     for i in range(steps):
@@ -64,6 +82,11 @@ def time_control_step(experiment: str, steps: int = 5000) -> tuple[dict[str, np.
             qdot, f_rate = cmd.qdot, cmd.f_rate
             if i % 10 == 0:
                 problems.append(problem)
+            for j in range(len(labels)):  # each form in turn, starting with another one at every step
+                label = labels[(i + j) % len(labels)]
+                start = clock()
+                forms[label](inp)
+                form_samples[label][i] = clock() - start
         else:
             t4 = t3
             cmd = sc.controller.command(inp)
@@ -80,7 +103,7 @@ def time_control_step(experiment: str, steps: int = 5000) -> tuple[dict[str, np.
         else:
             parts["control law"][i] = t5 - t3
         parts["whole step"][i] = (t5 - t0) - (t4 - t3 if is_qp else 0.0)  # with one build, as in a run
-    return parts, problems
+    return parts, problems, form_samples
 
 
 def _print_parts(experiment: str, parts: dict[str, np.ndarray]) -> None:
@@ -89,24 +112,39 @@ def _print_parts(experiment: str, parts: dict[str, np.ndarray]) -> None:
         print(f"  {name:20s} {_stats(samples)}")
 
 
+def _print_forms(experiment: str, forms: dict[str, np.ndarray]) -> None:
+    print(f"{experiment}: the QP step (assembly and every stage) on the same states in each form "
+          f"(plain: every solve through qpsolvers)")
+    for label, samples in forms.items():
+        print(f"  {label:20s} {_stats(samples)}")
+    median = {label: np.median(samples) for label, samples in forms.items()}
+    print(f"  strict ÷ weighted: {median['strict'] / median['weighted']:.2f} (medians); strict ÷ weighted, plain: "
+          f"{median['strict'] / median['weighted, plain']:.2f}; strict, plain ÷ strict: "
+          f"{median['strict, plain'] / median['strict']:.2f}")
+
+
 def bench_solvers(problems: list, label: str) -> None:
-    """Solve the same QP problems with every installed solver: time, failures and worst violation."""
+    """Solve the same QP problems with every installed solver (and daqp through qpsolvers, plain): time,
+    failures and worst violation."""
     print(f"{label}: each installed QP solver on the same {len(problems)} problems")
-    for name in sorted(qpsolvers.available_solvers):
+    runs = [(name, False) for name in sorted(qpsolvers.available_solvers)]
+    if "daqp" in qpsolvers.available_solvers:
+        runs.insert(1 + runs.index(("daqp", False)), ("daqp", True))
+    for name, plain in runs:
         times, failures, worst = [], 0, 0.0
         for problem in problems:
             start = time.perf_counter()
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
-                    x = solve(problem, (name,), tolerance=np.inf)[0]
+                    x = solve(problem, (name,), tolerance=np.inf, plain=plain)[0]
             except QPError:
                 failures += 1
                 continue
             times.append(time.perf_counter() - start)
             worst = max(worst, problem.violation(x))
         timing = _stats(np.array(times)) if times else "no solution"
-        print(f"  {name:10s} {timing}   failures {failures}   worst constraint violation {worst:.1e}")
+        print(f"  {name + (', plain' if plain else ''):12s} {timing}   failures {failures}   worst constraint violation {worst:.1e}")
 
 
 def bench_paper(steps: int = 5000, repeats: int = 7) -> None:
@@ -126,8 +164,9 @@ def bench_paper(steps: int = 5000, repeats: int = 7) -> None:
 
 def bench_panda(steps: int = 5000, repeats: int = 0) -> None:
     for experiment in ("panda-qp-lens-limit", "ur5-qp-outside"):
-        parts, problems = time_control_step(experiment, steps)
+        parts, problems, forms = time_control_step(experiment, steps)
         _print_parts(experiment, parts)
+        _print_forms(experiment, forms)
         bench_solvers(problems, experiment)
 
 
