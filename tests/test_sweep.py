@@ -214,10 +214,10 @@ def test_sweep_rows_and_table_carry_retreat_and_time_to_converge(tmp_path):
     rows[2].update(success=False, outcome="stall")
     rows.append({**base, "variant": "b", "start": 0, "time_s": 41.0})  # a row without the new columns (a hand-made one)
     table = summary_table(rows)
-    assert "| time to converge median / p95 (s) | retreat median / p95 (mm) |" in table.splitlines()[0]
+    assert "| time to converge median / p95 (s) | retreat median / p95 (mm) | final f median (mm) | peak q̇/q̇_max |" in table.splitlines()[0]
     # convergence time over the 4 converged runs; time to converge over the 4 that settled; retreat over all 5
-    assert table.splitlines()[2].endswith("| 42 / 43.9 | 4 | 25 / 38.5 | 4 / 7.6 |")
-    assert table.splitlines()[3].endswith("| 41 / 41 | 0 | – / – | – / – |")
+    assert table.splitlines()[2].endswith("| 42 / 43.9 | 4 | 25 / 38.5 | 4 / 7.6 | – | – |")
+    assert table.splitlines()[3].endswith("| 41 / 41 | 0 | – / – | – / – | – | – |")
     assert plot_sweep(rows, tmp_path / "sweep.png").stat().st_size > 0
 
 
@@ -227,7 +227,7 @@ def test_a_store_whose_rows_lack_the_new_columns_is_not_mixed(tmp_path, capsys):
     store = tmp_path / "o" / "small" / "results.jsonl"
     lines = store.read_text().splitlines()
     header = json.loads(lines[0])
-    assert header["columns"][-2:] == ["retreat_mm", "time_to_converge_s"]
+    assert header["columns"][-3:] == ["retreat_mm", "time_to_converge_s", "peak_speed_ratio"]
     rows = [json.loads(line) for line in lines[1:]]
     assert all(isinstance(r["retreat_mm"], float) and r["time_to_converge_s"] is None for r in rows)  # 1 s: not settled
     columns = header.pop("columns")  # as written before the columns existed

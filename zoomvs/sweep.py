@@ -79,7 +79,8 @@ SUCCESS = ("a run succeeds when it converged (the true camera pose within tolera
 COLUMNS = ("variant", "start", "start_name", "seed", "success", "outcome", "message", "err_translation_mm", "err_rotation_rad",
            "steady_translation_mm", "steady_rotation_rad",
            "time_s", "min_delta_px", "time_outside_image_s", "time_lost_s", "time_outside_margin_s", "joint_limit_steps",
-           "final_f_mm", "slack_time_s", "solver_failures", "wall_s", "same_run_as", "retreat_mm", "time_to_converge_s")
+           "final_f_mm", "slack_time_s", "solver_failures", "wall_s", "same_run_as", "retreat_mm", "time_to_converge_s",
+           "peak_speed_ratio")
 #: the columns of a store whose header does not record them (written before retreat, time to converge and start names)
 UNRECORDED_COLUMNS = [c for c in COLUMNS if c not in ("retreat_mm", "time_to_converge_s", "start_name")]
 MAX_STARTS = 100_000  #: starts per variant at most (a larger count would only exhaust the memory while drawing them)
@@ -373,7 +374,8 @@ def run_task(base: str, variant: dict[str, Any], start: dict[str, Any], start_id
             "time_outside_margin_s": summary["time_outside_margin_s"], "joint_limit_steps": joint_steps,
             "final_f_mm": final["f_mm"], "slack_time_s": summary["slack_time_s"],
             "solver_failures": summary["solver_failures"], "retreat_mm": summary["retreat_mm"],
-            "time_to_converge_s": summary["time_to_converge_s"], "wall_s": time.perf_counter() - t0}
+            "time_to_converge_s": summary["time_to_converge_s"],
+            "peak_speed_ratio": joints["max_speed_ratio"] if joints else None, "wall_s": time.perf_counter() - t0}
 
 
 class InlineExecutor(Executor):
@@ -570,25 +572,27 @@ def summary_table(rows: Iterable[dict[str, Any]]) -> str:
     """Markdown: one line per variant. Convergence time is when the run stopped converged (‖s̃‖ at its
     tolerance); time to converge is when the true pose came to stay within 1 mm per 2 m of goal depth and
     1 mrad (:func:`zoomvs.metrics.time_to_converge`), over the runs that settled; retreat is over every run
-    that ran (:func:`zoomvs.metrics.retreat`)."""
+    that ran (:func:`zoomvs.metrics.retreat`), as are the final focal length and the peak joint speed
+    (largest |q̇_i| / q̇_max,i; – for a free camera)."""
     by_variant: dict[str, list[dict[str, Any]]] = {}
     for row in rows:
         by_variant.setdefault(row["variant"], []).append(row)
     lines = ["| variant | runs | success | 95 % CI | lost a point | left a joint limit | error median / p95 (mm) | "
              "steady-state error median (mm) | convergence time median / p95 (s) | settled | time to converge median / p95 (s) | "
-             "retreat median / p95 (mm) |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "retreat median / p95 (mm) | final f median (mm) | peak q̇/q̇_max |", "|---" * 14 + "|"]
     for name, group in by_variant.items():
         n, ok = len(group), sum(r["success"] for r in group)
         lo, hi = wilson(ok, n)
         err, steady = _finite(group, "err_translation_mm"), _finite(group, "steady_translation_mm")
         conv = np.array([r["time_s"] for r in group if r["outcome"] == "converged"])
         settle, back = _finite(group, "time_to_converge_s"), _finite(group, "retreat_mm")
+        final_f, speed = _finite(group, "final_f_mm"), _finite(group, "peak_speed_ratio")
         lost = sum(1 for r in group if (r["time_lost_s"] or 0) > 0)
         joints = sum(1 for r in group if (r["joint_limit_steps"] or 0) > 0)
         q = lambda a, p: f"{np.percentile(a, p):.3g}" if len(a) else "–"  # noqa: E731
         lines.append(f"| {name} | {n} | {ok / n:.1%} | {lo:.1%}–{hi:.1%} | {lost} | {joints} | {q(err, 50)} / {q(err, 95)} | "
                      f"{q(steady, 50)} | {q(conv, 50)} / {q(conv, 95)} | {len(settle)} | {q(settle, 50)} / {q(settle, 95)} | "
-                     f"{q(back, 50)} / {q(back, 95)} |")
+                     f"{q(back, 50)} / {q(back, 95)} | {q(final_f, 50)} | {f'{speed.max():.2f}' if len(speed) else '–'} |")
     same = sorted({(r["variant"], r["same_run_as"]) for rows in by_variant.values() for r in rows if r.get("same_run_as")})
     if same:
         lines.append("\nSame runs (the controller does not read the factor that differs, so these ran once): "
