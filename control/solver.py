@@ -1,7 +1,7 @@
 """Solving the QP with a checked answer and a fallback solver.
 
 Problem: minimise ½ xᵀ P x + qᵀ x subject to G x ≤ h and lb ≤ x ≤ ub. The returned point is verified
-(largest constraint violation, relative to 1 + |h|) and a failing or inaccurate solve falls back to the
+(largest constraint violation, in the rows' own units) and a failing or inaccurate solve falls back to the
 next solver of the list; if none answers, :class:`QPError` carries every solver's status.
 
 Fast paths, each checked like a solver's answer: daqp is called through its own interface
