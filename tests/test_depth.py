@@ -20,12 +20,31 @@ def test_prediction_error_term_identifies_the_depths_with_rich_motion():
 
 
 def test_tracking_term_follows_the_lyapunov_gradient():
-    """γ2 = 0: one step moves ε̂ by dt γ1 W̄ᵀ s̃ (then the projection)."""
+    """γ2 = 0: one step moves ε̂ by dt γ1 W̄ᵀ s̃ (then the projection), γ1 = γ̄1 / z̄₀² (here z̄₀ = 2 m)."""
     rng = np.random.default_rng(1)
     W, s_tilde, eps0 = rng.normal(size=(24, 12)), rng.normal(size=24) * 1e-3, np.full(12, 0.5)
     est = AdaptiveDepth(eps0, gamma1=2.0, gamma2=0.0)
+    assert est.scale == 2.0 and est.gamma1 == 0.5 and est.eps_bounds == (1 / 10.0, 1 / 0.1)  # range [z̄₀/20, 5 z̄₀]
     est.update(DepthObservation(s_tilde, eps0, np.zeros(24), W, np.zeros(24), dt=0.01))
-    assert np.allclose(est.eps, eps0 + 0.01 * 2.0 * W.T @ s_tilde)
+    assert np.allclose(est.eps, eps0 + 0.01 * 0.5 * W.T @ s_tilde)
+
+
+@pytest.mark.parametrize("space", ["three-point-angle", "moment"])
+def test_the_same_relative_start_gives_the_same_run_at_any_scene_scale(tmp_path, space):
+    """The depth gains are dimensionless: the paper's simulation 2 with its scene and start scaled by 0.2
+    (the Panda experiments' scale) runs the same in time — the same end time and time to converge, errors
+    scaled by 0.2 — where dimensional gains (γ acting 25× weaker) changed the run."""
+    runs = {}
+    for scale in (1.0, 0.2):
+        path = tmp_path / f"s{scale}.toml"
+        path.write_text(f'extends = "paper-sim2"\n[scene]\nscale = {scale}\n[features]\nspace = "{space}"\n'
+                        f'[start]\ngoal_position_in_camera = [{0.7 * scale}, {0.3 * scale}, {-0.1 * scale}]\n')
+        runs[scale] = run_experiment(str(path))
+    (big, s1), (small, s2) = runs[1.0], runs[0.2]
+    assert big.outcome == small.outcome == "converged"
+    assert s2["time_s"] == pytest.approx(s1["time_s"], abs=0.02)
+    assert s2["time_to_converge_s"] == pytest.approx(s1["time_to_converge_s"], rel=0.01)
+    assert np.allclose(small.log.eps_hat[::100] * 0.2, big.log.eps_hat[::100], rtol=1e-4)
 
 
 def test_estimates_are_projected_onto_the_depth_range():

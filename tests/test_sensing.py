@@ -67,10 +67,17 @@ def test_the_prediction_bridges_the_latency_that_holding_the_frame_does_not():
     assert gap(predicted) < 0.1 * gap(held)  # measured: 0.22 mm against 3.6 mm from the 100 Hz camera's path
 
 
-def test_with_a_wrong_intrinsics_model_the_invariant_servo_reaches_the_goal_and_pixel_ibvs_does_not():
+def test_with_a_wrong_intrinsics_model_pixel_ibvs_reaches_the_goal_only_at_the_desired_zoom():
+    """K̂ wrong (ku × 1.1, u0 + 20 px): the invariant servo reaches the goal at whatever f the zoom rule
+    chose (17.4 mm); pixel IBVS reaches it only by zooming back to the desired image's f* = 15 mm (where a
+    K̂ error no longer moves the goal image) — and with the rule driving the lens it does not reach it."""
     calibration = {"ku_scale": 1.1, "u0_offset_px": 20.0}
-    assert _run("panda-qp", calibration=calibration).outcome == "converged"
-    assert _run("panda-qp", calibration=calibration, features={"space": "pixel"}).outcome != "converged"
+    invariant = _run("panda-qp", calibration=calibration)
+    assert invariant.outcome == "converged" and abs(invariant.log.f[-1] - 17.4e-3) < 0.1e-3
+    pixel = _run("panda-qp", calibration=calibration, features={"space": "pixel"})
+    assert pixel.outcome == "converged" and abs(pixel.log.f[-1] - 15e-3) < 1e-6
+    ruled = _run("panda-qp", calibration=calibration, features={"space": "pixel"}, controller={"law": "pseudo-inverse"})
+    assert ruled.outcome != "converged"
 
 
 @pytest.mark.parametrize("sensing, message", [

@@ -29,9 +29,17 @@ TILTED = [([0.0, 0.3, 0.0], [0.2, 0.2, 0.0]), ([0.0, 0.3, 0.3], [0.0, 0.0, -0.3]
 
 
 def _tilted(tmp_path, rotvec, position, extra=""):
+    """The start, run with the paper's fixed gain and the depth gains γ1 = 1 m⁻², γ2 = 1e3 s m⁻² (zoomvs's
+    former dimensional defaults: the dimensionless defaults are 10× larger in γ2 and get the depths right
+    sooner, which takes the weak-direction lag these tests are about out of these starts)."""
     path = tmp_path / "tilted.toml"
-    path.write_text(f'extends = "paper-sim2"\n[plant]\ndofs = 6\n[controller]\ngain = 0.3\n'
-                    f'[start]\nrotvec = {rotvec}\ngoal_position_in_camera = {position}\n{extra}')
+    text = (f'extends = "paper-sim2"\n[plant]\ndofs = 6\n[controller]\ngain = 0.3\n'
+            f'[start]\nrotvec = {rotvec}\ngoal_position_in_camera = {position}\n{extra}')
+    path.write_text(text)
+    estimator = load_experiment(str(path)).scenario.make_estimator()
+    if estimator.name == "adaptive":  # γ = gamma / z̄₀²
+        z0 = estimator.scale
+        path.write_text(text + f"[depth]\ngamma1 = {z0 ** 2!r}\ngamma2 = {1e3 * z0 ** 2!r}\ndepth_range = [0.1, 10.0]\n")
     return load_experiment(str(path)).scenario
 
 

@@ -38,7 +38,9 @@ def test_a_reference_point_leaving_the_image_does_not_stop_the_servo():
     assert run.events[0].endswith("all points in view; references 5, 2, 3")
     lost = [e for e in run.events if "points 1, 2, 3, 4, 6," in e]
     assert lost and "references 5" not in lost[0]  # point 5 left: another triple took over
-    assert "t = 0.69 s: 1 point out of view: the lens is at its widest (20 mm), only the camera's motion can bring it back" in run.events
+    assert any(
+        e.endswith("s: 1 point out of view: the lens is at its widest (20 mm), only the camera's motion can bring it back")
+        for e in run.events)
     assert run.events[-1].endswith("all points in view; references 5, 2, 3")
     outside = ~run.scenario.camera.inside(run.log.p)
     assert outside[:, 4].sum() * run.scenario.dt > 2.0 and not outside[:, [0, 1, 2, 3, 5, 6, 7, 8, 9, 10, 11]].any()

@@ -84,9 +84,10 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[Any, str], Any], Any]]] = {
     "depth": {"estimator": (choice(ESTIMATOR_NAMES), "adaptive"), "initial": (_initial_depths, "start"),
               "initial_scale": (number(positive=True), 1.0), "initial_error": (number(non_negative=True), 0.0),
               "seed": (integer(non_negative=True), 0),
-              "gamma1": (number(non_negative=True, maximum=MAX_GAIN), 1.0),
-              "gamma2": (number(non_negative=True, maximum=MAX_GAIN), 1e3),
-              "depth_range": (vector(2, positive=True), np.array([0.1, 10.0]))},
+              # dimensionless: γ1 = gamma1 / z̄₀², γ2 = gamma2 / z̄₀² with z̄₀ the mean initial depth estimate
+              "gamma1": (number(non_negative=True, maximum=MAX_GAIN), 5.0),
+              "gamma2": (number(non_negative=True, maximum=MAX_GAIN), 5e4),
+              "depth_range": (vector(2, positive=True), None)},  # m; by default [z̄₀/20, 5 z̄₀]
     "zoom": {"policy": (choice(ZOOM_NAMES), "rule"), "delta_min": (number(), 40.0),
              "delta_max": (number(), 100.0), "rho_out": (number(non_negative=True), 0.5),
              "rho_in": (number(non_negative=True), 0.1), "rho_unseen": (number(non_negative=True), 5.0)},
@@ -366,8 +367,9 @@ def load_experiment(name_or_path: str, controller: str | None = None,
             f"{path}: depth.initial: all initial depth estimates are equal ({1 / eps0[0]:.4g} m); with the "
             f"three-point space this makes the translational columns of Ĵ vanish and the servo never moves. "
             f"Give per-point estimates (e.g. initial = \"start\" or a list)")
-    est_options = {"gamma1": depth["gamma1"], "gamma2": depth["gamma2"],
-                   "depth_range": tuple(depth["depth_range"])} if depth["estimator"] == "adaptive" else {}
+    est_options = ({"gamma1": depth["gamma1"], "gamma2": depth["gamma2"],
+                    "depth_range": None if depth["depth_range"] is None else tuple(depth["depth_range"])}
+                   if depth["estimator"] == "adaptive" else {})
     try:  # validate the options now, not mid-run
         make_estimator(depth["estimator"], eps0, **est_options)
     except ConfigError as exc:

@@ -2,7 +2,8 @@
 
 Each step the loop hands the estimator a :class:`DepthObservation`; the estimator returns ε̂_k, which
 the controller uses in Ĵ(ε̂). ``fixed`` keeps its initial estimates, ``true`` reads the simulation's
-truth (ablations only) and ``adaptive`` runs the composite Lyapunov law
+truth (ablations only) and ``adaptive`` runs the composite Lyapunov law (with gains scaled to the scene,
+:class:`AdaptiveDepth`)
 
     ε̂̇ = γ1 Wᵀ s̃ − γ2 Wᵀ (W ε̂ + J_R ω − ṡ_meas),
 
@@ -67,20 +68,31 @@ class TrueDepth(DepthEstimator):
 
 
 class AdaptiveDepth(DepthEstimator):
-    """Composite adaptive law with gains γ1 (tracking), γ2 (prediction error) and a depth range
-    [z_min, z_max] (m) onto which the estimates are projected."""
+    """Composite adaptive law with dimensionless gains γ̄1 (tracking), γ̄2 (prediction error) and a depth
+    range [z_min, z_max] (m) onto which the estimates are projected.
+
+    The gains scale with the scene: for the same relative motion in a scene c times larger, v and the
+    regressor W = ∂ṡ/∂ε grow by c and ε shrinks by 1/c, so the law gives the same run (scaled) only if
+    γ1 and γ2 shrink by 1/c². zoomvs therefore takes γ1 = γ̄1 / z̄₀², γ2 = γ̄2 / z̄₀², with z̄₀ the mean of
+    the initial depth estimates (what the controller believes of the scene's size at the start). The
+    defaults γ̄1 = 5, γ̄2 = 5e4 are γ1 ≈ 1 m⁻², γ2 ≈ 1e4 s m⁻² in the paper's scene (z̄₀ = 2.3 m): the
+    prediction-error term (implicit, so stable at any gain) is what makes the depths right, and at 1e3
+    s m⁻² it left false equilibria (a servo stopped by a wrong ε̂) in 1–2 % of the ablation starts. Under
+    pixel noise both gains must be far lower (see experiments/panda-camera.toml). The default range is
+    [z̄₀/20, 5 z̄₀]."""
 
     name = "adaptive"
 
-    def __init__(self, initial: np.ndarray, gamma1: float = 1.0, gamma2: float = 1e3,
-                 depth_range: tuple[float, float] = (0.1, 10.0)) -> None:
+    def __init__(self, initial: np.ndarray, gamma1: float = 5.0, gamma2: float = 5e4,
+                 depth_range: tuple[float, float] | None = None) -> None:
         if gamma1 < 0 or gamma2 < 0:
             raise ConfigError(f"adaptive depth: gains must be non-negative (got gamma1={gamma1}, gamma2={gamma2})")
-        z_min, z_max = depth_range
+        super().__init__(initial)
+        self.scale = float(np.mean(1.0 / self.eps))  #: z̄₀ (m)
+        z_min, z_max = (self.scale / 20.0, 5.0 * self.scale) if depth_range is None else depth_range
         if not 0 < z_min < z_max:
             raise ConfigError(f"adaptive depth: depth_range must satisfy 0 < min < max (got [{z_min:g}, {z_max:g}] m)")
-        super().__init__(initial)
-        self.gamma1, self.gamma2 = gamma1, gamma2
+        self.gamma1, self.gamma2 = gamma1 / self.scale ** 2, gamma2 / self.scale ** 2
         self.eps_bounds = (1.0 / z_max, 1.0 / z_min)
         self.eps = np.clip(self.eps, *self.eps_bounds)
 
