@@ -8,6 +8,7 @@ import pytest
 from zoomvs.config import load_experiment
 from zoomvs.control import AdaptiveGain, FixedGain, solve
 from zoomvs.errors import ConfigError
+from zoomvs.metrics import summarize
 from zoomvs.simulation import simulate
 from zoomvs.sweep import load_sweep, overrides_of
 
@@ -130,3 +131,16 @@ def test_adaptive_gain_shortens_convergence(law):
     if law == "qp":
         assert np.all(np.abs(adaptive.log.qdot) <= v_max * (1 + 1e-9))
     assert np.max(np.abs(adaptive.log.qdot) / v_max) < 1.0
+
+
+@pytest.mark.parametrize("zoom", ["rule", "qp-resolution"])
+@pytest.mark.parametrize("start_id", [0, 47])
+def test_starts_that_stalled_on_a_false_depth_equilibrium_converge_with_the_scaled_depth_gains(start_id, zoom):
+    """ablation-visibility starts 0 and 47 stalled 9.3 mm and 75 mm from the goal with the dimensional depth
+    gains (25× weaker at the Panda's scale), with no visibility row active: Ĵ(ε̂)ᵀs̃ = 0 for a wrong ε̂. With
+    the dimensionless gains they converge, in seconds, without losing a point."""
+    run = _ablation_run(start_id, zoom)
+    summary = summarize(run)
+    assert run.outcome == "converged", run.message
+    assert summary["time_to_converge_s"] < 12.0 and summary["time_lost_s"] == 0.0
+    assert summary["joints"]["steps_outside_limits"] == 0
