@@ -93,6 +93,26 @@ def string_list(value: Any, where: str) -> list[str]:
     return value
 
 
+def validate_table(given: dict[str, Any], schema: dict[str, tuple[Check, Any]], path: Path, prefix: str,
+                   table: str) -> dict[str, Any]:
+    """One table's keys checked against its schema (key -> (check, default)), defaults filled in; keys are
+    named ``prefix.key`` in messages (``key`` if prefix is empty) and ``table`` names where they belong."""
+    for key in given:
+        if key not in schema:
+            raise ConfigError(f"{path}: unknown key '{f'{prefix}.{key}' if prefix else key}'; allowed in {table}: "
+                              f"{', '.join(schema)}")
+    values = {}
+    for key, (check, default) in schema.items():
+        name = f"{prefix}.{key}" if prefix else key
+        if key in given:
+            values[key] = check(given[key], f"{path}: {name}")
+        elif default is REQUIRED:
+            raise ConfigError(f"{path}: missing key '{name}'")
+        else:
+            values[key] = default
+    return values
+
+
 def validate(data: dict[str, Any], path: Path, schema_by_section: dict[str, dict[str, tuple[Check, Any]]]) -> dict[str, dict[str, Any]]:
     """Check every key against a schema (section -> key -> (check, default)); return section -> key ->
     value with defaults filled in. Top-level keys live in section ""."""
@@ -102,22 +122,8 @@ def validate(data: dict[str, Any], path: Path, schema_by_section: dict[str, dict
     for section in [""] + sections:
         if section not in schema_by_section:
             raise ConfigError(f"{path}: unknown section [{section}]; allowed: {', '.join(s for s in schema_by_section if s)}")
-        given = top if section == "" else data[section]
-        schema = schema_by_section[section]
-        for key in given:
-            if key not in schema:
-                name = f"{section}.{key}" if section else key
-                raise ConfigError(f"{path}: unknown key '{name}'; allowed in [{section or 'top level'}]: {', '.join(schema)}")
-        values = {}
-        for key, (check, default) in schema.items():
-            name = f"{section}.{key}" if section else key
-            if key in given:
-                values[key] = check(given[key], f"{path}: {name}")
-            elif default is REQUIRED:
-                raise ConfigError(f"{path}: missing key '{name}'")
-            else:
-                values[key] = default
-        out[section] = values
+        out[section] = validate_table(top if section == "" else data[section], schema_by_section[section], path,
+                                      section, f"[{section or 'top level'}]")
     for section, schema in schema_by_section.items():
         if section not in out:
             if any(default is REQUIRED for _, default in schema.values()):

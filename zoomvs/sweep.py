@@ -31,7 +31,7 @@ import numpy as np
 from . import catalog
 from .config import SCHEMA as EXPERIMENT_SCHEMA
 from .errors import ConfigError, ZoomvsError
-from .schema import REQUIRED, integer, number, string, string_list, validate, vector
+from .schema import REQUIRED, integer, number, string, string_list, validate, validate_table, vector
 
 #: factor name -> value -> experiment overrides (section -> key -> value)
 FACTORS: dict[str, dict[Any, dict[str, dict[str, Any]]]] = {
@@ -235,17 +235,7 @@ def _named_starts(given: Any, path: Path) -> list[dict[str, Any]]:
     starts: list[dict[str, Any]] = []
     for i, entry in enumerate(given, 1):
         where = f"start[{i}]"
-        for key in entry:
-            if key not in NAMED_START:
-                raise ConfigError(f"{path}: unknown key '{where}.{key}'; allowed in [[start]]: {', '.join(NAMED_START)}")
-        values = {}
-        for key, (check, default) in NAMED_START.items():
-            if key in entry:
-                values[key] = check(entry[key], f"{path}: {where}.{key}")
-            elif default is REQUIRED:
-                raise ConfigError(f"{path}: missing key '{where}.{key}'")
-            else:
-                values[key] = default
+        values = validate_table(entry, NAMED_START, path, where, "[[start]]")
         name = values["name"]
         if not name.strip():
             raise ConfigError(f"{path}: {where}.name must not be empty")
