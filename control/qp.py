@@ -23,6 +23,12 @@ definite Hessian. Its μ_N part acts on joint motions that leave A x alone, and 
 A x₁* by O(μ/s²) for a singular value s of A — the same slowing of weak directions as the weighted form.
 The damping is also stage 2's last term, at weights ≪ the zoom reference's.
 
+Where stage 2 decouples — the invariant spaces (s_f = 0, so e_ζ ∈ null(A)) with Ĵ of full column rank, so
+that null(A) = span{(n, 0), e_ζ} with n spanning null(J_cam) (one direction on a 7-joint arm, none on a
+6-joint one), and hard rows that move with q̇ only through J_cam — each of its variables is a clamp, in
+one compiled kernel (:func:`_decoupled_stage`, its certificates there); anywhere else stage 2 is the QP
+in z above (:meth:`QPController.second_stage`, the plain form of the kernel).
+
 Building the problem and solving it are separate (:meth:`QPController.build`, :func:`solver.solve`), so
 a problem can be inspected, tested and benchmarked on its own; :meth:`QPController.decode` turns a
 solution into the command.
@@ -30,10 +36,12 @@ solution into the command.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
+from numba import njit
 from scipy.linalg import lapack
 
 from ..errors import ConfigError
@@ -58,6 +66,190 @@ def _box_template(lay: Layout) -> np.ndarray:
 #: singular values of A below this fraction of the largest are null-space directions (as in least_squares)
 _RANK_TOLERANCE = 1e-10
 _FREE = 1e30  #: the right-hand side of a row that does not bind (an infinite bound)
+_TOLERANCE = 1e-7  #: a closed-form answer's largest violation of the rows, as :func:`.solver.solve` checks them
+#: the decoupled stage 2 (:func:`_decoupled_stage`) certifies its rank decisions at this factor from the
+#: cut: singular value ratios ≥ 100 × the cut, and entries it takes as zero ≤ 1/100 of it
+_MARGIN = 100.0
+_ROUNDING = _RANK_TOLERANCE / _MARGIN  #: entries below this fraction of their scale are the rounding of a zero
+
+
+@njit(cache=True)
+def _householder(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """M (rows × r, rows ≥ r) = Q R by Householder reflections, Q = H_0 ⋯ H_{r−1}, H_j = I − 2 v_j v_jᵀ/‖v_j‖²:
+    (V, R) with v_j the column j of V (zero above row j) and R upper triangular (R_jj = 0 and H_j = I
+    where the column is zero from the diagonal down)."""
+    rows, r = M.shape
+    V = M.copy()
+    R = np.zeros((r, r))
+    for j in range(r):
+        for i in range(j):
+            R[i, j] = V[i, j]
+            V[i, j] = 0.0
+        norm2 = 0.0
+        for i in range(j, rows):
+            norm2 += V[i, j] * V[i, j]
+        if norm2 == 0.0:
+            continue
+        R[j, j] = -np.sqrt(norm2) if V[j, j] >= 0 else np.sqrt(norm2)
+        V[j, j] -= R[j, j]  # v_j = column − R_jj e_j
+        v2 = 0.0
+        for i in range(j, rows):
+            v2 += V[i, j] * V[i, j]
+        for k in range(j + 1, r):
+            t = 0.0
+            for i in range(j, rows):
+                t += V[i, j] * V[i, k]
+            t *= 2.0 / v2
+            for i in range(j, rows):
+                V[i, k] -= t * V[i, j]
+    return V, R
+
+
+@njit(cache=True)
+def _last_column(V: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Q e_rows of :func:`_householder`'s Q (rows × rows): a unit vector, orthogonal to M's columns if rows > r."""
+    rows, r = V.shape
+    y = np.zeros(rows)
+    y[rows - 1] = 1.0
+    for j in range(r - 1, -1, -1):
+        if R[j, j] == 0.0:
+            continue
+        t, v2 = 0.0, 0.0
+        for i in range(j, rows):
+            t += V[i, j] * y[i]
+            v2 += V[i, j] * V[i, j]
+        t *= 2.0 / v2
+        for i in range(j, rows):
+            y[i] -= t * V[i, j]
+    return y
+
+
+@njit(cache=True)
+def _ratio_bound(R: np.ndarray) -> float:
+    """A lower bound on σ_r/σ_1 of M = Q R (R r × r upper triangular), within a factor r of it:
+    1/(‖R‖_F ‖R⁻¹‖_F), as σ_1 ≤ ‖R‖_F ≤ √r σ_1 and 1/σ_r = ‖R⁻¹‖₂ ≤ ‖R⁻¹‖_F ≤ √r/σ_r (R⁻¹ by back
+    substitution); 0 if M is rank-deficient (a zero R_jj), or NaN where R⁻¹ overflows."""
+    r = R.shape[0]
+    for j in range(r):
+        if R[j, j] == 0.0:
+            return 0.0
+    X = np.zeros((r, r))  # R⁻¹
+    for j in range(r):
+        X[j, j] = 1.0 / R[j, j]
+        for i in range(j - 1, -1, -1):
+            t = 0.0
+            for k in range(i + 1, j + 1):
+                t += R[i, k] * X[k, j]
+            X[i, j] = -t / R[i, i]
+    norm2, inverse2 = 0.0, 0.0
+    for i in range(r):
+        for j in range(i, r):
+            norm2 += R[i, j] * R[i, j]
+            inverse2 += X[i, j] * X[i, j]
+    return 1.0 / np.sqrt(norm2 * inverse2)
+
+
+@njit(cache=True)
+def _decoupled_stage(J: np.ndarray, Js: np.ndarray, s_f: np.ndarray, f: float, H2: np.ndarray, c2: np.ndarray,
+                     x1: np.ndarray, lb: np.ndarray, ub: np.ndarray, G: np.ndarray, h: np.ndarray,
+                     tolerance: float) -> tuple[np.ndarray, bool]:
+    """Stage 2 in closed form where its variables decouple: (x, True), x on the box, or (·, False) where the
+    structure does not hold (x is then no answer: :meth:`QPController.second_stage` follows). The
+    structure, certified at ``_MARGIN`` from the rank cut:
+
+    - Ĵ (m × 6, m ≥ 6) and J_camᵀ (nv × 6, nv ∈ {6, 7}) have full column rank, and the product of the lower
+      bounds of (σ_6/σ_1)(Ĵ) and (σ_6/σ_1)(J_cam) (:func:`_ratio_bound`) is ≥ 100 × the cut; as
+      σ_6(Ĵ J_cam) ≥ σ_6(Ĵ) σ_6(J_cam) and σ_1(Ĵ J_cam) ≤ σ_1(Ĵ) σ_1(J_cam), Ĵ J_cam has rank 6 by the cut
+      and null(Ĵ J_cam) = null(J_cam);
+    - the ζ column f s_f of A is rounding (s_f = 0 in the invariant spaces): ‖f s_f‖ ≤ 1e-12 ‖Ĵ J_cam‖_F/√6
+      ≤ 1/100 of the cut, taken as zero; then null(A) = span{(n, 0), e_ζ}, n = Q e_7 of J_camᵀ = Q R
+      (:func:`_last_column`; no n for nv = 6);
+    - no coordinate is fixed (lb = ub), H₂ has no (q̇, ζ) term, so P = Nᵀ H₂ N is diagonal, and the rows G
+      do not move with n: |G_{i,q̇} n| ≤ 1e-12 ‖G_{i,q̇}‖₁ (rounding, taken as zero).
+
+    Over z = (α, β), x = x₁* + (α n, β, 0): the joint bounds hold α, the lens bounds and the rows G hold β,
+    and each is the clamp of its own optimum −q/P (q = Nᵀ(H₂ x₁* + c₂)) onto its interval, as in
+    :func:`.solver._scalar`, with x₁*'s slack in every row clipped at 0 (z = 0 feasible) as in
+    :meth:`QPController.second_stage`. The answer is checked like a solver's: the stage-1 problem's
+    violation ≤ ``tolerance``."""
+    nv = J.shape[1]
+    nz = nv + 1
+    m, nx = G.shape
+    x = x1.copy()
+    if J.shape[0] != 6 or (nv != 6 and nv != 7) or Js.shape[0] < 6 or not H2[nv, nv] > 0:
+        return x, False
+    for i in range(nz):
+        if lb[i] == ub[i] or (i < nv and H2[i, nv] != 0.0):
+            return x, False
+    Vc, Rc = _householder(J.T)
+    bound = _ratio_bound(Rc) * _ratio_bound(_householder(Js)[1])
+    B2 = 0.0  # ‖Ĵ J_cam‖_F²
+    for i in range(Js.shape[0]):
+        for j in range(nv):
+            t = 0.0
+            for k in range(6):
+                t += Js[i, k] * J[k, j]
+            B2 += t * t
+    zoom2 = 0.0  # ‖f s_f‖²
+    for i in range(len(s_f)):
+        zoom2 += f * f * s_f[i] * s_f[i]
+    if not (bound >= _MARGIN * _RANK_TOLERANCE and 6.0 * zoom2 <= _ROUNDING ** 2 * B2):
+        return x, False
+    g = np.empty(nz)  # the gradient at x₁* over (q̇, ζ)
+    for i in range(nz):
+        t = c2[i]
+        for j in range(nx):
+            t += H2[i, j] * x1[j]
+        g[i] = t
+    lo, hi = min(lb[nv] - x1[nv], 0.0), max(ub[nv] - x1[nv], 0.0)  # β's interval
+    for i in range(m):
+        gz = G[i, nv]
+        if gz != 0.0:
+            r = h[i]
+            for j in range(nx):
+                r -= G[i, j] * x1[j]
+            r = max(r, 0.0)
+            if gz > 0:
+                hi = min(hi, r / gz)
+            else:
+                lo = max(lo, r / gz)
+    x[nv] += min(max(-g[nv] / H2[nv, nv], lo), hi)
+    if nv == 7:
+        n = _last_column(Vc, Rc)
+        for i in range(m):
+            t, scale = 0.0, 0.0
+            for j in range(nv):
+                t += G[i, j] * n[j]
+                scale += abs(G[i, j])
+            if not abs(t) <= _ROUNDING * scale:
+                return x, False
+        P, q = 0.0, 0.0
+        lo, hi = -np.inf, np.inf  # α's interval
+        for i in range(nv):
+            t = 0.0
+            for j in range(nv):
+                t += H2[i, j] * n[j]
+            P += n[i] * t
+            q += n[i] * g[i]
+            if n[i] != 0.0:
+                down, up = min(lb[i] - x1[i], 0.0) / n[i], max(ub[i] - x1[i], 0.0) / n[i]
+                lo, hi = max(lo, min(down, up)), min(hi, max(down, up))
+        if not P > 0:
+            return x, False
+        alpha = min(max(-q / P, lo), hi)
+        for i in range(nv):
+            x[i] += alpha * n[i]
+    worst = 0.0
+    for i in range(nz):
+        x[i] = min(max(x[i], lb[i]), ub[i])
+    for i in range(nz, nx):
+        worst = max(worst, lb[i] - x[i], x[i] - ub[i])
+    for i in range(m):
+        t = -h[i]
+        for j in range(nx):
+            t += G[i, j] * x[j]
+        worst = max(worst, t)
+    return x, worst <= tolerance
 
 
 @dataclass
@@ -123,6 +315,27 @@ class QPController:
             G, h = np.concatenate([g for g, _ in rows]), np.concatenate([b for _, b in rows])
         return QPProblem(H, c, G, h, box[0], box[1])
 
+    def _stage_two_terms(self, inp: StepInput, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
+        """(H₂, c₂): stage 2's terms, those of both stages kept from :meth:`build` and then stage 2's own."""
+        if self._shared is not None:
+            H2, c2 = self._shared[0].copy(), self._shared[1].copy()
+        else:
+            H2, c2 = np.zeros((lay.nx, lay.nx)), np.zeros(lay.nx)
+        for task in self._tasks(2):
+            if 1 not in task.stages:
+                task.contribute(H2, c2, inp, lay)
+        return H2, c2
+
+    def decoupled_stage(self, problem: QPProblem, x1: np.ndarray, inp: StepInput) -> np.ndarray | None:
+        """x of the strict problem from stage 1's x₁* in closed form (:func:`_decoupled_stage`), or None
+        where stage 2 does not decouple (then :meth:`second_stage`)."""
+        lay = self._layout
+        H2, c2 = self._stage_two_terms(inp, lay)
+        G, h = (problem.G, problem.h) if problem.G is not None else (np.empty((0, lay.nx)), np.empty(0))
+        x, decoupled = _decoupled_stage(inp.J_cam, inp.J_s, inp.s_f, inp.f, H2, c2, x1, problem.lb, problem.ub,
+                                        G, h, _TOLERANCE)
+        return x if decoupled else None
+
     def second_stage(self, problem: QPProblem, x1: np.ndarray, inp: StepInput) -> tuple[QPProblem, np.ndarray] | None:
         """Stage 2 of the strict problem (after :meth:`build` of the same step) as a QP in z, x = x₁* + N z,
         with N; None if A leaves no freedom. With H₂, c₂ stage 2's terms: P = Nᵀ H₂ N and
@@ -142,13 +355,7 @@ class QPController:
         if rank >= nz:
             return None
         N = Vt[rank:].T  # nz × k, orthonormal
-        if self._shared is not None:
-            H2, c2 = self._shared[0].copy(), self._shared[1].copy()
-        else:
-            H2, c2 = np.zeros((lay.nx, lay.nx)), np.zeros(lay.nx)
-        for task in self._tasks(2):
-            if 1 not in task.stages:
-                task.contribute(H2, c2, inp, lay)
+        H2, c2 = self._stage_two_terms(inp, lay)
         P = N.T.dot(H2[:nz, :nz].dot(N))
         g = H2[:nz].dot(x1)
         g += c2[:nz]
@@ -176,6 +383,11 @@ class QPController:
         through qpsolvers (:func:`.solver.solve`), the reference of the fast paths."""
         problem = self.build(inp)
         x, solver, failures, elapsed = solve(problem, self.solvers, plain=plain)
+        if self.priority == "strict" and not plain:
+            start = time.perf_counter()
+            x2 = self.decoupled_stage(problem, x, inp)
+            if x2 is not None:  # its time, assembly and clamps together, counts as solve time
+                return problem, x2, solver, failures, elapsed + time.perf_counter() - start
         if self.priority == "strict":
             stage = self.second_stage(problem, x, inp)
             if stage is not None:

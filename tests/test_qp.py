@@ -11,9 +11,10 @@ from zoomvs.control import DampingTask, FeatureTask, LensLimits, QPController, l
 from zoomvs.simulation import observe, step_input
 
 
-def _inputs(name="panda-qp-margin", count=1, seed=0, spread=0.15, f_range=(0.012, 0.02)):
-    """(controller, [StepInput]) at random configurations around the experiment's start."""
-    experiment = load_experiment(name, controller="qp")
+def _inputs(name="panda-qp-margin", count=1, seed=0, spread=0.15, f_range=(0.012, 0.02), overrides=None):
+    """(controller, [StepInput]) at random configurations around the experiment's start (``overrides``: as
+    for :func:`load_experiment`)."""
+    experiment = load_experiment(name, controller="qp", overrides=overrides)
     sc, robot = experiment.scenario, experiment.robot
     s_star = sc.space.features(sc.desired_image())
     eps = sc.make_estimator().eps
@@ -132,6 +133,11 @@ def test_fallback_solver_is_recorded(monkeypatch):
     monkeypatch.setattr(solver_module.qpsolvers, "solve_problem", failing_daqp)
     monkeypatch.setattr(solver_module, "_daqp", failing_direct_daqp)  # daqp's own interface, the default path
     cmd = controller.command(inp)
-    assert cmd.solver == "proxqp" and cmd.solver_failures == 2  # strict priorities: daqp failed in both stages
+    assert cmd.solver == "proxqp" and cmd.solver_failures == 1  # strict: daqp failed in stage 1, stage 2 decouples
+    import zoomvs.control.qp as qp_module
+
+    monkeypatch.setattr(qp_module, "_decoupled_stage", lambda *args: (None, False))  # stage 2 through the solvers
+    cmd = controller.command(inp)
+    assert cmd.solver == "proxqp" and cmd.solver_failures == 2  # daqp failed in both stages
     cmd = dataclasses.replace(controller, priority="weighted").command(inp)
     assert cmd.solver == "proxqp" and cmd.solver_failures == 1

@@ -1,6 +1,8 @@
 """The QP's fast paths against the plain forms they replace: daqp through its own interface and the
 closed-form one-variable solve against qpsolvers (to 1e-9), the residual check and the stage-2 problem
-against their plain formulas (to 1e-12), and the controller's step against its all-qpsolvers form."""
+against their plain formulas (to 1e-12), the decoupled stage 2's kernels against LAPACK and the SVD (to
+1e-12) and its answer against the SVD's null space and qpsolvers (to 1e-9) on random and controller
+problems, with every certificate's fallback, and the controller's step against its all-qpsolvers form."""
 
 import dataclasses
 import operator
@@ -11,6 +13,7 @@ from scipy.linalg import lapack
 
 import zoomvs.control.solver as solver_module
 from zoomvs.control import QPError, QPProblem, solve
+from zoomvs.control.qp import _MARGIN, _RANK_TOLERANCE, _decoupled_stage, _householder, _last_column, _ratio_bound
 
 from test_qp import _inputs
 
@@ -168,3 +171,134 @@ def test_the_step_with_the_fast_paths_is_the_plain_step(name, priority):
         assert (solver, failures) == (solver_plain, failures_plain) == ("daqp", 0)
         assert np.array_equal(problem.P, problem_plain.P) and np.array_equal(problem.h, problem_plain.h)
         assert _agree(x, x_plain)
+
+
+def test_householder_qr_is_lapacks_and_its_last_column_is_the_null_direction():
+    rng = np.random.default_rng(20)
+    for _ in range(200):
+        M = rng.normal(size=(int(rng.integers(7, 30)), 6)) * 10.0 ** rng.uniform(-3, 3, size=6)  # columns of varied scale
+        V, R = _householder(M)
+        R_lapack = np.linalg.qr(M, mode="r")  # the same R up to the signs of its rows
+        signs = np.sign(np.diag(R)) * np.sign(np.diag(R_lapack))
+        assert np.allclose(R, signs[:, None] * R_lapack, rtol=0, atol=1e-12 * np.abs(R_lapack).max())
+        y = _last_column(V, R)
+        assert abs(y @ y - 1.0) <= 1e-12 and np.abs(M.T @ y).max() <= 1e-12 * np.linalg.norm(M)
+    for _ in range(200):  # a 6 × 7 J_cam: Q e_7 of J_camᵀ spans null(J_cam), the SVD's last right singular vector
+        J = rng.normal(size=(6, 7)) * 10.0 ** rng.uniform(-1, 1)
+        n, n_svd = _last_column(*_householder(J.T)), np.linalg.svd(J)[2][-1]
+        assert min(np.abs(n - n_svd).max(), np.abs(n + n_svd).max()) <= 1e-12
+    M = rng.normal(size=(8, 6))
+    M[:, 2] = 0.0
+    V, R = _householder(M)  # a zero column: R_22 = 0, and no reflection
+    y = _last_column(V, R)
+    assert R[2, 2] == 0.0 and abs(y @ y - 1.0) <= 1e-12 and _ratio_bound(R) == 0.0
+
+
+def test_ratio_bound_is_within_a_factor_r_below_the_singular_value_ratio():
+    rng = np.random.default_rng(21)
+    for _ in range(300):
+        rows = int(rng.integers(6, 30))
+        U, _ = np.linalg.qr(rng.normal(size=(rows, 6)))
+        W, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+        sv = 10.0 ** rng.uniform(-6, 2, size=6)
+        M = U @ np.diag(sv) @ W
+        ratio = sv.min() / sv.max()
+        assert ratio / 6 * (1 - 1e-9) <= _ratio_bound(_householder(M)[1]) <= ratio * (1 + 1e-9)
+        M[:, 3] = M[:, 0] - 2.0 * M[:, 1]  # rank 5: far below the certificate
+        assert not _ratio_bound(_householder(M)[1]) >= _MARGIN * _RANK_TOLERANCE
+    assert _ratio_bound(np.zeros((6, 6))) == 0.0
+
+
+def _random_decoupled_problem(rng: np.random.Generator, nv: int) -> dict:
+    """The arguments of the decoupled stage 2 around a feasible x₁ = [q̇, ζ, σ]: J_cam, Ĵ of full rank,
+    s_f = 0, H₂ = a positive definite q̇ block ⊕ the zoom weight ⊕ 0 (σ), visibility-like rows
+    G = [R J_cam | g_ζ | −1] (moving with q̇ through J_cam only), some bounds and rows active at x₁."""
+    nx, m = nv + 2, int(rng.integers(0, 30))
+    J, Js = rng.normal(size=(6, nv)), rng.normal(size=(int(rng.integers(6, 30)), 6)) * 10.0 ** rng.uniform(-1, 2)
+    L = rng.normal(size=(nv, nv))
+    H2 = np.zeros((nx, nx))
+    H2[:nv, :nv] = 1e-2 * L @ L.T + 1e-6 * np.eye(nv)
+    H2[nv, nv] = 1.0 + 1e-6
+    c2 = np.r_[1e-3 * rng.normal(size=nv), rng.normal(), 0.0]
+    x1 = np.r_[rng.normal(size=nv + 1), rng.exponential() if rng.random() < 0.5 else 0.0]
+    lb = np.r_[x1[:nv + 1] - np.where(rng.random(nv + 1) < 0.3, 0.0, rng.exponential(size=nv + 1)), 0.0]
+    ub = np.r_[x1[:nv + 1] + np.where(rng.random(nv + 1) < 0.3, 0.0, rng.exponential(size=nv + 1)), np.inf]
+    ub[rng.random(nv + 2) < 0.1] = np.inf
+    ub[:nv + 1] = np.where(ub[:nv + 1] == lb[:nv + 1], ub[:nv + 1] + 1.0, ub[:nv + 1])  # no fixed coordinate
+    G = np.empty((m, nx))
+    G[:, :nv] = rng.normal(size=(m, 6)) @ J
+    G[:, nv], G[:, nv + 1] = rng.normal(size=m), -1.0
+    h = G @ x1 + np.where(rng.random(m) < 0.3, 0.0, rng.exponential(size=m))
+    return dict(J=J, Js=Js, s_f=np.zeros(len(Js)), f=float(rng.uniform(0.005, 0.05)), H2=H2, c2=c2, x1=x1,
+                lb=lb, ub=ub, G=G, h=h)
+
+
+def _plain_decoupled(a: dict) -> np.ndarray:
+    """Stage 2 of the same problem the plain way: N from the SVD of A = [Ĵ J_cam | f s_f] (the 1e-10 cut),
+    the QP in z through qpsolvers' daqp, x = x₁ + N z onto the box."""
+    nv = a["J"].shape[1]
+    nz = nv + 1
+    A = np.column_stack((a["Js"] @ a["J"], a["f"] * a["s_f"]))
+    sv, Vt = np.linalg.svd(A)[1:]
+    N = Vt[int(np.count_nonzero(sv > 1e-10 * sv[0])):].T
+    x1, G = a["x1"], a["G"]
+    P = N.T @ a["H2"][:nz, :nz] @ N
+    q = N.T @ (a["H2"][:nz] @ x1 + a["c2"][:nz])
+    Gz = np.vstack((N, -N, G[:, :nz] @ N))
+    hz = np.clip(np.r_[a["ub"][:nz] - x1[:nz], x1[:nz] - a["lb"][:nz], a["h"] - G @ x1], 0.0, 1e30)
+    z = solve(QPProblem(P, q, Gz, hz, None, None), ("daqp",), plain=True)[0]
+    x = x1.copy()
+    x[:nz] = np.clip(x1[:nz] + N @ z, a["lb"][:nz], a["ub"][:nz])
+    return x
+
+
+@pytest.mark.parametrize("nv", [6, 7])
+def test_the_decoupled_stage_two_is_the_plain_one_on_random_problems(nv):
+    rng = np.random.default_rng(22 + nv)
+    for _ in range(300):
+        a = _random_decoupled_problem(rng, nv)
+        x, decoupled = _decoupled_stage(*a.values(), 1e-7)
+        assert decoupled and _agree(x, _plain_decoupled(a))
+
+
+def test_the_decoupled_stage_two_declines_where_its_structure_does_not_hold():
+    """Each certificate of :func:`_decoupled_stage` fails alone, and the stage falls to the general path."""
+    rng = np.random.default_rng(23)
+    changes = {
+        "s_f ≠ 0 (pixel features)": lambda a: a["s_f"].__setitem__(0, 1e-3),
+        "Ĵ of rank 5": lambda a: a["Js"].__setitem__((slice(None), 5), a["Js"][:, 0]),
+        "a fixed joint": lambda a: a["ub"].__setitem__(2, a["lb"][2]),
+        "a fixed zoom": lambda a: a["ub"].__setitem__(7, a["lb"][7]),
+        "a row moving with null(J_cam)": lambda a: a["G"].__setitem__((0, slice(0, 7)), rng.normal(size=7)),
+        "a (q̇, ζ) term in H₂": lambda a: a["H2"].__setitem__((1, 7), 1e-3),
+    }
+    for label, change in changes.items():
+        a = _random_decoupled_problem(rng, 7)
+        while len(a["h"]) == 0:
+            a = _random_decoupled_problem(rng, 7)
+        assert _decoupled_stage(*a.values(), 1e-7)[1], label
+        change(a)
+        assert not _decoupled_stage(*a.values(), 1e-7)[1], label
+    for nv in (5, 8):  # J_cam of rank 5, or two joint directions: not decoupled
+        assert not _decoupled_stage(*_random_decoupled_problem(rng, nv).values(), 1e-7)[1]
+
+
+@pytest.mark.parametrize("name", ["panda-qp-margin", "panda-qp-lens-limit", "ur5-qp-outside"])
+def test_the_decoupled_stage_two_is_the_plain_stage_two_on_the_controllers_problems(name):
+    controller, inputs = _inputs(name, count=20, seed=8)
+    for inp in inputs:
+        problem, x_plain = controller.solve(inp, plain=True)[:2]
+        x1 = solve(problem, controller.solvers, plain=True)[0]
+        x = controller.decoupled_stage(problem, x1, inp)
+        assert x is not None and _agree(x, x_plain)
+
+
+@pytest.mark.parametrize("space", ["pixel", "three-point"])
+def test_stage_two_takes_the_general_path_where_it_does_not_decouple(space):
+    """Pixel features (s_f ≠ 0) and the literal three-point space (a rank-deficient Ĵ): the SVD's null
+    space and the solvers, and the step is still the plain step."""
+    controller, inputs = _inputs("panda-qp-margin", count=5, seed=9, overrides={"features": {"space": space}})
+    for inp in inputs:
+        problem = controller.build(inp)
+        assert controller.decoupled_stage(problem, solve(problem, controller.solvers)[0], inp) is None
+        assert _agree(controller.solve(inp)[1], controller.solve(inp, plain=True)[1])
