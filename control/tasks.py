@@ -9,14 +9,14 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy.linalg import lapack
+from numba import njit
 
 from ..errors import ConfigError
 from .base import StepInput
 from .gain import as_gain
 from .layout import Layout
 
-_SINGULARITY_DAMPING = 1e-9 * np.eye(6)  #: added to J_cam J_camᵀ (6×6)
+_SINGULARITY_DAMPING = 1e-9  #: ε added to the diagonal of J_cam J_camᵀ
 
 
 @dataclass(frozen=True)
@@ -32,28 +32,46 @@ class FeatureTask:
     def __post_init__(self) -> None:
         object.__setattr__(self, "gain", as_gain(self.gain))
 
-    def _transposed(self, inp: StepInput, lay: Layout, extra: int = 0) -> np.ndarray:
-        """Aᵀ ((nv + 1) × m) in the first rows of a C array with ``extra`` rows left to fill below it."""
-        At = np.empty((lay.nv + 1 + extra, len(inp.s_tilde)))
-        inp.J_cam.T.dot(inp.J_s.T, out=At[:lay.nv])
-        np.multiply(inp.s_f, inp.f, out=At[lay.nv])
-        return At
-
     def matrix(self, inp: StepInput, lay: Layout) -> np.ndarray:
         """A = [Ĵ J_cam | f s_f] (m × (nv + 1)): the task's Jacobian over (q̇, ζ); column-major (the
         transpose of Aᵀ's array), as LAPACK reads it."""
-        return self._transposed(inp, lay).T
+        At = np.empty((lay.nv + 1, len(inp.s_tilde)))
+        inp.J_cam.T.dot(inp.J_s.T, out=At[:lay.nv])
+        np.multiply(inp.s_f, inp.f, out=At[lay.nv])
+        return At.T
 
     def contribute(self, H: np.ndarray, c: np.ndarray, inp: StepInput, lay: Layout) -> None:
-        nz = lay.nv + 1
         s = inp.s_tilde
-        At = self._transposed(inp, lay, 1)  # rows: Aᵀ, then λ s̃
-        np.multiply(s, self.gain(math.sqrt(s.dot(s))), out=At[nz])
-        M = At[:nz].dot(At.T)  # [AᵀA | Aᵀλs̃], b = −λ s̃
-        if self.weight != 1.0:
-            M *= self.weight
-        H[:nz, :nz] += M[:, :nz]
-        c[:nz] += M[:, nz]
+        _normal_equations(H, c, inp.J_s, inp.J_cam, inp.s_f, inp.f, s, self.gain(math.sqrt(s.dot(s))), self.weight)
+
+
+@njit(cache=True)
+def _normal_equations(H: np.ndarray, c: np.ndarray, J_s: np.ndarray, J_cam: np.ndarray, s_f: np.ndarray, f: float,
+                      s: np.ndarray, gain: float, weight: float) -> None:
+    """H[:nz, :nz] += w AᵀA and c[:nz] += w Aᵀ (λ s̃) in place, A = [Ĵ J_cam | f s_f] (m × nz, nz = nv + 1):
+    ½ w ‖A x + λ s̃‖² less its constant."""
+    m, nv = J_s.shape[0], J_cam.shape[1]
+    nz = nv + 1
+    A = np.empty((m, nz))
+    for i in range(m):
+        for j in range(nv):
+            t = 0.0
+            for k in range(J_s.shape[1]):
+                t += J_s[i, k] * J_cam[k, j]
+            A[i, j] = t
+        A[i, nv] = s_f[i] * f
+    for j in range(nz):
+        for k in range(j, nz):
+            t = 0.0
+            for i in range(m):
+                t += A[i, j] * A[i, k]
+            H[j, k] += weight * t
+            if k > j:
+                H[k, j] += weight * t
+        t = 0.0
+        for i in range(m):
+            t += A[i, j] * (gain * s[i])
+        c[j] += weight * t
 
 
 @dataclass(frozen=True)
@@ -107,11 +125,44 @@ class DampingTask:
         null = self.mu_null > 0 and lay.nv > J.shape[0]
         H += _diagonal(lay.nv, lay.nx, (self.mu + self.mu_null) if null else self.mu, self.mu_zoom)
         if null:
-            # μ_N N = μ_N (I − Jᵀ (J Jᵀ)⁻¹ J); a tiny damping keeps the solve defined at singularities
-            JJt = J.dot(J.T)
-            JJt += _SINGULARITY_DAMPING
-            JJ_inv_J = lapack.dposv(JJt, J, overwrite_a=True)[1]
-            H[lay.qdot, lay.qdot] -= (self.mu_null * J.T).dot(JJ_inv_J)
+            _null_space_damping(H, J, self.mu_null)
+
+
+@njit(cache=True)
+def _null_space_damping(H: np.ndarray, J: np.ndarray, mu_null: float) -> None:
+    """H[:nv, :nv] −= μ_N Jᵀ (J Jᵀ + ε I)⁻¹ J in place (J r × nv): μ_N N = μ_N (I − Jᵀ (J Jᵀ)⁻¹ J) less its
+    μ_N I; ε = ``_SINGULARITY_DAMPING`` keeps the solve defined at singularities. (J Jᵀ + ε I) X = J by
+    Cholesky, L Lᵀ, and two triangular solves."""
+    r, nv = J.shape
+    L = np.zeros((r, r))
+    for i in range(r):
+        for j in range(i + 1):
+            t = _SINGULARITY_DAMPING if i == j else 0.0
+            for k in range(nv):
+                t += J[i, k] * J[j, k]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = np.sqrt(t) if i == j else t / L[j, j]
+    X = J.copy()
+    for col in range(nv):
+        for i in range(r):  # L y = J[:, col]
+            t = X[i, col]
+            for k in range(i):
+                t -= L[i, k] * X[k, col]
+            X[i, col] = t / L[i, i]
+        for i in range(r - 1, -1, -1):  # Lᵀ x = y
+            t = X[i, col]
+            for k in range(i + 1, r):
+                t -= L[k, i] * X[k, col]
+            X[i, col] = t / L[i, i]
+    for i in range(nv):
+        for j in range(i, nv):
+            t = 0.0
+            for k in range(r):
+                t += J[k, i] * X[k, j]
+            H[i, j] -= mu_null * t
+            if j > i:
+                H[j, i] -= mu_null * t
 
 
 @lru_cache(maxsize=16)

@@ -2,7 +2,8 @@
 closed-form one-variable solve against qpsolvers (to 1e-9), the residual check and the stage-2 problem
 against their plain formulas (to 1e-12), the decoupled stage 2's kernels against LAPACK and the SVD (to
 1e-12) and its answer against the SVD's null space and qpsolvers (to 1e-9) on random and controller
-problems, with every certificate's fallback, and the controller's step against its all-qpsolvers form."""
+problems, with every certificate's fallback, the tasks' kernels against their numpy and LAPACK forms (to
+1e-12), and the controller's step against its all-qpsolvers form."""
 
 import dataclasses
 import operator
@@ -14,6 +15,7 @@ from scipy.linalg import lapack
 import zoomvs.control.solver as solver_module
 from zoomvs.control import QPError, QPProblem, solve
 from zoomvs.control.qp import _MARGIN, _RANK_TOLERANCE, _decoupled_stage, _householder, _last_column, _ratio_bound
+from zoomvs.control.tasks import _normal_equations, _null_space_damping
 
 from test_qp import _inputs
 
@@ -302,3 +304,61 @@ def test_stage_two_takes_the_general_path_where_it_does_not_decouple(space):
         problem = controller.build(inp)
         assert controller.decoupled_stage(problem, solve(problem, controller.solvers)[0], inp) is None
         assert _agree(controller.solve(inp)[1], controller.solve(inp, plain=True)[1])
+
+
+def _plain_feature(H: np.ndarray, c: np.ndarray, J_s, J_cam, s_f, f, s, gain, weight) -> None:
+    """The feature task's terms as first written: A by columns, then H += w AᵀA and c += w Aᵀ (λ s̃)."""
+    A = np.column_stack((J_s @ J_cam, f * s_f))
+    nz = A.shape[1]
+    H[:nz, :nz] += weight * A.T @ A
+    c[:nz] += weight * A.T @ (gain * s)
+
+
+def _plain_null_damping(H: np.ndarray, J: np.ndarray, mu_null: float) -> None:
+    """The μ_N term as first written: H_q̇q̇ −= μ_N Jᵀ (J Jᵀ + 1e-9 I)⁻¹ J through LAPACK's dposv."""
+    H[:J.shape[1], :J.shape[1]] -= (mu_null * J.T) @ lapack.dposv(J @ J.T + 1e-9 * np.eye(len(J)), J)[1]
+
+
+def test_the_task_kernels_are_the_plain_forms_on_random_inputs():
+    """To 1e-12 of the terms' scale; the damping's solve to 1e-13 κ(J Jᵀ + ε I), the forward error of
+    either backward-stable solve (the plain one's too) on a random J_cam, near-singular ones included."""
+    rng = np.random.default_rng(24)
+    for i in range(300):
+        nv, m = int(rng.integers(6, 8)), int(rng.integers(6, 30))
+        J_s, J_cam = rng.normal(size=(m, 6)) * 10.0 ** rng.uniform(-1, 2), rng.normal(size=(6, nv))
+        if i % 5 == 0:
+            J_cam[5] = J_cam[0] + 10.0 ** rng.uniform(-8, 0) * rng.normal(size=nv)
+        s_f, s = rng.normal(size=m) * (i % 2), rng.normal(size=m)
+        args = (J_s, J_cam, s_f, float(rng.uniform(0.005, 0.05)), s, float(rng.uniform(0.1, 4)), float(rng.uniform(0.5, 2)))
+        H, c = rng.normal(size=(nv + 2, nv + 2)), rng.normal(size=nv + 2)
+        H_plain, c_plain = H.copy(), c.copy()
+        _normal_equations(H, c, *args)
+        _plain_feature(H_plain, c_plain, *args)
+        assert np.allclose(H, H_plain, rtol=0, atol=1e-12 * np.abs(H_plain).max())
+        assert np.allclose(c, c_plain, rtol=0, atol=1e-12 * np.abs(c_plain).max())
+        H_plain = H.copy()
+        _null_space_damping(H, J_cam, 1e-2)
+        _plain_null_damping(H_plain, J_cam, 1e-2)
+        kappa = np.linalg.cond(J_cam @ J_cam.T + 1e-9 * np.eye(6))
+        assert np.allclose(H, H_plain, rtol=0, atol=1e-13 * kappa * np.abs(H_plain).max())
+
+
+@pytest.mark.parametrize("name", ["panda-qp-margin", "ur5-qp-outside"])
+def test_the_task_kernels_are_the_plain_forms_on_the_controllers_inputs(name):
+    controller, inputs = _inputs(name, count=20, seed=10)
+    feature, damping = controller.tasks[0], controller.tasks[1]
+    lay = controller.layout(inputs[0].J_cam.shape[1])
+    for inp in inputs:
+        H, c = np.zeros((lay.nx, lay.nx)), np.zeros(lay.nx)
+        feature.contribute(H, c, inp, lay)
+        damping.contribute(H, c, inp, lay)
+        H_plain, c_plain = np.zeros((lay.nx, lay.nx)), np.zeros(lay.nx)
+        s = inp.s_tilde
+        _plain_feature(H_plain, c_plain, inp.J_s, inp.J_cam, inp.s_f, inp.f, s, feature.gain(np.sqrt(s @ s)), feature.weight)
+        H_plain += np.diag(np.r_[np.full(lay.nv, damping.mu + damping.mu_null), damping.mu_zoom, 0.0])
+        if lay.nv > 6:
+            _plain_null_damping(H_plain, inp.J_cam, damping.mu_null)
+        else:
+            H_plain[:lay.nv, :lay.nv] -= np.diag(np.full(lay.nv, damping.mu_null))
+        assert np.allclose(H, H_plain, rtol=0, atol=1e-12 * np.abs(H_plain).max())
+        assert np.allclose(c, c_plain, rtol=0, atol=1e-12 * np.abs(c_plain).max())
