@@ -262,7 +262,7 @@ class QPController:
     priority: str = "strict"  #: "strict" (lexicographic, two stages) or "weighted" (one weighted sum)
     name: str = "qp"
     _layout: Layout | None = field(default=None, repr=False)
-    _shared: tuple | None = field(default=None, repr=False, compare=False)  #: (H, c) of the terms of both stages, this step
+    _stage_two: tuple | None = field(default=None, repr=False, compare=False)  #: (H₂, c₂): stage 2's terms, this step
 
     def __post_init__(self) -> None:
         if self.priority not in ("strict", "weighted"):
@@ -291,19 +291,23 @@ class QPController:
         return [t for t in self.objectives if stage in t.stages]
 
     def build(self, inp: StepInput) -> QPProblem:
-        """The weighted problem, or stage 1 of the strict one."""
+        """The weighted problem, or stage 1 of the strict one (and stage 2's terms, for :meth:`second_stage`
+        and :meth:`decoupled_stage`)."""
         lay = self.layout(inp.J_cam.shape[1])
         H = np.zeros((lay.nx, lay.nx))
         c = np.zeros(lay.nx)
         tasks = self._tasks(1)
-        self._shared = None
-        if self.priority == "strict":  # the terms of both stages first, kept for stage 2: computed once
-            both = [t for t in tasks if len(t.stages) > 1]
-            if both:
-                for task in both:
+        self._stage_two = None
+        if self.priority == "strict":  # the terms of both stages first, computed once, then stage 2's own
+            for task in tasks:
+                if len(task.stages) > 1:
                     task.contribute(H, c, inp, lay)
-                self._shared = (H.copy(), c.copy())
-                tasks = [t for t in tasks if len(t.stages) == 1]
+            H2, c2 = H.copy(), c.copy()
+            for task in self._tasks(2):
+                if 1 not in task.stages:
+                    task.contribute(H2, c2, inp, lay)
+            self._stage_two = (H2, c2)
+            tasks = [t for t in tasks if len(t.stages) == 1]
         for task in tasks:
             task.contribute(H, c, inp, lay)
         box = _box_template(lay).copy()  # rows lb, ub
@@ -315,22 +319,11 @@ class QPController:
             G, h = np.concatenate([g for g, _ in rows]), np.concatenate([b for _, b in rows])
         return QPProblem(H, c, G, h, box[0], box[1])
 
-    def _stage_two_terms(self, inp: StepInput, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
-        """(H₂, c₂): stage 2's terms, those of both stages kept from :meth:`build` and then stage 2's own."""
-        if self._shared is not None:
-            H2, c2 = self._shared[0].copy(), self._shared[1].copy()
-        else:
-            H2, c2 = np.zeros((lay.nx, lay.nx)), np.zeros(lay.nx)
-        for task in self._tasks(2):
-            if 1 not in task.stages:
-                task.contribute(H2, c2, inp, lay)
-        return H2, c2
-
     def decoupled_stage(self, problem: QPProblem, x1: np.ndarray, inp: StepInput) -> np.ndarray | None:
         """x of the strict problem from stage 1's x₁* in closed form (:func:`_decoupled_stage`), or None
         where stage 2 does not decouple (then :meth:`second_stage`)."""
         lay = self._layout
-        H2, c2 = self._stage_two_terms(inp, lay)
+        H2, c2 = self._stage_two
         G, h = (problem.G, problem.h) if problem.G is not None else (np.empty((0, lay.nx)), np.empty(0))
         x, decoupled = _decoupled_stage(inp.J_cam, inp.J_s, inp.s_f, inp.f, H2, c2, x1, problem.lb, problem.ub,
                                         G, h, _TOLERANCE)
@@ -355,7 +348,7 @@ class QPController:
         if rank >= nz:
             return None
         N = Vt[rank:].T  # nz × k, orthonormal
-        H2, c2 = self._stage_two_terms(inp, lay)
+        H2, c2 = self._stage_two
         P = N.T.dot(H2[:nz, :nz].dot(N))
         g = H2[:nz].dot(x1)
         g += c2[:nz]
