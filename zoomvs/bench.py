@@ -6,8 +6,9 @@ The states (camera pose or joint positions, focal length) of one simulation are 
 so every part is timed on realistic inputs: kinematics (arm), features and Jacobians, depth update,
 controller (for the QP: assembly and solve separately), and the whole step. A QP controller's step
 (assembly and every stage) is also timed on the same states in each form — strict and weighted
-priorities, each with the fast paths and through qpsolvers only (``plain``, the step before them) — in
-turn at every step, so that their ratios are measured in one process.
+priorities, each with the fast paths and through qpsolvers only (``plain``: stage 2 through the SVD's
+null space, the reference of the fast paths) — in turn at every step, so that their ratios are measured in
+one process, with the share of steps whose stage 2 decoupled (closed form, :func:`.control.qp._decoupled_stage`).
 """
 
 from __future__ import annotations
@@ -41,10 +42,11 @@ def _qp_forms(controller) -> dict:
     return forms
 
 
-def time_control_step(experiment: str, steps: int = 5000) -> tuple[dict[str, np.ndarray], list, dict[str, np.ndarray]]:
+def time_control_step(experiment: str, steps: int = 5000) -> tuple[dict[str, np.ndarray], list, dict[str, np.ndarray], tuple[int, int]]:
     """Replay the recorded states of one run ``steps`` times in total and time each part of the step.
-    Returns the samples per part, the QP problems met (for the per-solver comparison) and, for a QP
-    controller, the samples of its step in each form (:func:`_qp_forms`; empty otherwise)."""
+    Returns the samples per part, the QP problems met (for the per-solver comparison), for a QP
+    controller the samples of its step in each form (:func:`_qp_forms`; empty otherwise) and, under strict
+    priorities, (steps whose stage 2 decoupled, steps sampled) over the same sampled steps as the problems."""
     sc = load_experiment(experiment).scenario
     run = simulate(sc)
     log, space = run.log, sc.space
@@ -57,6 +59,7 @@ def time_control_step(experiment: str, steps: int = 5000) -> tuple[dict[str, np.
     labels = list(forms)
     form_samples = {label: np.empty(steps) for label in labels}
     problems, prev, clock = [], None, time.perf_counter
+    decoupled = sampled = 0
     arm = log.q.shape[1] > 0
     for i in range(steps):
         k = i % len(log.t)
@@ -82,6 +85,10 @@ def time_control_step(experiment: str, steps: int = 5000) -> tuple[dict[str, np.
             qdot, f_rate = cmd.qdot, cmd.f_rate
             if i % 10 == 0:
                 problems.append(problem)
+                if sc.controller.priority == "strict":
+                    x1 = solve(problem, sc.controller.solvers)[0]
+                    decoupled += sc.controller.decoupled_stage(problem, x1, inp) is not None
+                    sampled += 1
             for j in range(len(labels)):  # each form in turn, starting with another one at every step
                 label = labels[(i + j) % len(labels)]
                 start = clock()
@@ -103,7 +110,7 @@ def time_control_step(experiment: str, steps: int = 5000) -> tuple[dict[str, np.
         else:
             parts["control law"][i] = t5 - t3
         parts["whole step"][i] = (t5 - t0) - (t4 - t3 if is_qp else 0.0)  # with one build, as in a run
-    return parts, problems, form_samples
+    return parts, problems, form_samples, (decoupled, sampled)
 
 
 def _print_parts(experiment: str, parts: dict[str, np.ndarray]) -> None:
@@ -112,9 +119,10 @@ def _print_parts(experiment: str, parts: dict[str, np.ndarray]) -> None:
         print(f"  {name:20s} {_stats(samples)}")
 
 
-def _print_forms(experiment: str, forms: dict[str, np.ndarray]) -> None:
+def _print_forms(experiment: str, forms: dict[str, np.ndarray], decoupled: tuple[int, int]) -> None:
     print(f"{experiment}: the QP step (assembly and every stage) on the same states in each form "
-          f"(plain: every solve through qpsolvers)")
+          f"(plain: every solve through qpsolvers, stage 2 through the SVD's null space); stage 2 decoupled "
+          f"(closed form) on {decoupled[0]} of {decoupled[1]} sampled steps")
     for label, samples in forms.items():
         print(f"  {label:20s} {_stats(samples)}")
     median = {label: np.median(samples) for label, samples in forms.items()}
@@ -164,9 +172,9 @@ def bench_paper(steps: int = 5000, repeats: int = 7) -> None:
 
 def bench_panda(steps: int = 5000, repeats: int = 0) -> None:
     for experiment in ("panda-qp-lens-limit", "ur5-qp-outside"):
-        parts, problems, forms = time_control_step(experiment, steps)
+        parts, problems, forms, decoupled = time_control_step(experiment, steps)
         _print_parts(experiment, parts)
-        _print_forms(experiment, forms)
+        _print_forms(experiment, forms, decoupled)
         bench_solvers(problems, experiment)
 
 
