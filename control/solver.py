@@ -7,7 +7,8 @@ next solver of the list; if none answers, :class:`QPError` carries every solver'
 Fast paths, each checked like a solver's answer: daqp is called through its own interface
 (:func:`_daqp`), since qpsolvers' conversions and checks around it cost more than daqp itself on these
 problems (≈ 8 µs per call, against ≈ 7 µs for daqp's call, of which ≈ 1 µs is the solve); a problem in
-one variable (stage 2 when the feature task leaves one direction free) is a clamp (:func:`_scalar`). Every other solver goes through
+one variable (stage 2's general path, :meth:`.qp.QPController.second_stage`, when the feature task leaves one
+direction free) is a clamp (:func:`_scalar`). Every other solver goes through
 qpsolvers, and so does every problem with ``plain=True`` (the reference form of the fast paths).
 """
 
