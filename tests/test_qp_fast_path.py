@@ -13,9 +13,11 @@ import pytest
 from scipy.linalg import lapack
 
 import zoomvs.control.solver as solver_module
+from zoomvs.config import load_experiment
 from zoomvs.control import QPError, QPProblem, solve
 from zoomvs.control.qp import _MARGIN, _RANK_TOLERANCE, _decoupled_stage, _householder, _last_column, _ratio_bound
 from zoomvs.control.tasks import _normal_equations, _null_space_damping
+from zoomvs.simulation import observe, simulate, step_input
 
 from test_qp import _inputs
 
@@ -362,3 +364,20 @@ def test_the_task_kernels_are_the_plain_forms_on_the_controllers_inputs(name):
             H_plain[:lay.nv, :lay.nv] -= np.diag(np.full(lay.nv, damping.mu_null))
         assert np.allclose(H, H_plain, rtol=0, atol=1e-12 * np.abs(H_plain).max())
         assert np.allclose(c, c_plain, rtol=0, atol=1e-12 * np.abs(c_plain).max())
+
+
+@pytest.mark.parametrize("name", ["panda-qp-lens-limit", "panda-qp-joint-limit", "ur5-qp-joint-limit"])
+def test_the_decoupled_stage_two_is_the_plain_step_on_a_replayed_run(name):
+    """The controller's inputs of a recorded run (joint positions, focal length and depth estimate of every
+    25th step; the zoom on its bound, joints on theirs and visibility rows active at some of them): stage 2
+    decouples at each, with the plain step's answer."""
+    sc = load_experiment(name).scenario
+    log = simulate(sc).log
+    s_star, plant, controller = sc.space.features(sc.desired_image()), sc.make_plant(), sc.controller
+    for k in range(0, len(log.t), 25):
+        plant.set_state(log.q[k], float(log.f[k]))
+        obs = observe(sc, plant, s_star)
+        inp = step_input(sc, plant, obs, sc.space.error(obs.lin.s, s_star), log.eps_hat[k])
+        problem, x_plain = controller.solve(inp, plain=True)[:2]
+        x = controller.decoupled_stage(problem, solve(problem, controller.solvers)[0], inp)
+        assert x is not None and _agree(x, x_plain)
