@@ -320,8 +320,8 @@ class QPController:
         return QPProblem(H, c, G, h, box[0], box[1])
 
     def decoupled_stage(self, problem: QPProblem, x1: np.ndarray, inp: StepInput) -> np.ndarray | None:
-        """x of the strict problem from stage 1's x₁* in closed form (:func:`_decoupled_stage`), or None
-        where stage 2 does not decouple (then :meth:`second_stage`)."""
+        """x of the strict problem (after :meth:`build` of the same step) from stage 1's x₁* in closed form
+        (:func:`_decoupled_stage`), or None where stage 2 does not decouple (then :meth:`second_stage`)."""
         lay = self._layout
         H2, c2 = self._stage_two
         G, h = (problem.G, problem.h) if problem.G is not None else (np.empty((0, lay.nx)), np.empty(0))
@@ -379,7 +379,7 @@ class QPController:
         if self.priority == "strict" and not plain:
             start = time.perf_counter()
             x2 = self.decoupled_stage(problem, x, inp)
-            if x2 is not None:  # its time, assembly and clamps together, counts as solve time
+            if x2 is not None:  # the kernel's time is stage 2's solve time
                 return problem, x2, solver, failures, elapsed + time.perf_counter() - start
         if self.priority == "strict":
             stage = self.second_stage(problem, x, inp)
