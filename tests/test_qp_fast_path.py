@@ -300,12 +300,15 @@ def test_the_decoupled_stage_two_is_the_plain_stage_two_on_the_controllers_probl
 @pytest.mark.parametrize("space", ["pixel", "three-point"])
 def test_stage_two_takes_the_general_path_where_it_does_not_decouple(space):
     """Pixel features (s_f ≠ 0) and the literal three-point space (a rank-deficient Ĵ): the SVD's null
-    space and the solvers, and the step is still the plain step."""
+    space and the solvers, and the step is still the plain step — to 1e-9, or to the round-off the
+    Hessian's conditioning allows (κ(P) ε: the pixel QPs have κ ≈ 1e9, and two daqp calls on them differ
+    by up to 7e-9 under OpenBLAS's Haswell kernels)."""
     controller, inputs = _inputs("panda-qp-margin", count=5, seed=9, overrides={"features": {"space": space}})
     for inp in inputs:
         problem = controller.build(inp)
         assert controller.decoupled_stage(problem, solve(problem, controller.solvers)[0], inp) is None
-        assert _agree(controller.solve(inp)[1], controller.solve(inp, plain=True)[1])
+        tolerance = max(1e-9, np.linalg.cond(problem.P) * np.finfo(float).eps)
+        assert _agree(controller.solve(inp)[1], controller.solve(inp, plain=True)[1], tolerance)
 
 
 def _plain_feature(H: np.ndarray, c: np.ndarray, J_s, J_cam, s_f, f, s, gain, weight) -> None:
