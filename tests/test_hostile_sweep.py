@@ -156,6 +156,8 @@ CASES = {
                                                             "paper-sim2.toml: start.f_mm = 60 mm is outside the lens range [5, 50] mm"),
     "named start out of reach": ({"s.toml": _named('"paper-sim2"', '"panda-qp"').replace("[0.3, 0.0, -0.2]", "[0.0, 0.0, 2.0]")}, [],
                                  "panda-qp.toml: [start]: the start camera pose is not reachable by panda within its joint limits"),
+    "named start out of reach, the way out": ({"s.toml": _named('"paper-sim2"', '"panda-qp"').replace("[0.3, 0.0, -0.2]", "[0.0, 0.0, 2.0]")}, [],
+                                              "give start[1] bases without 'panda-qp'"),
     "named start on another base": ({"s.toml": _named("f_mm = 12.0", 'f_mm = 12.0\nbases = ["panda-qp"]')}, [],
                                     "s.toml: start[1].bases: 'panda-qp' is not a base of this sweep (paper-sim2)"),
     "named start on no base": ({"s.toml": _named("f_mm = 12.0", "f_mm = 12.0\nbases = []")}, [],

@@ -269,7 +269,9 @@ def _base_files(base: str, overrides: dict[str, dict[str, Any]], starts: np.ndar
             try:
                 load_experiment(base, overrides={**overrides, "start": _on_scene(start, scale)["start"]})
             except ZoomvsError as exc:
-                raise ConfigError(f"{path}: start[{i}] ({start['name']!r}) on base {base}: {exc}") from None
+                # a named start has no start.q: the way out is to leave this base out of its bases
+                message = str(exc).replace("; give start.q instead", f"; give start[{i}] bases without {base!r}")
+                raise ConfigError(f"{path}: start[{i}] ({start['name']!r}) on base {base}: {message}") from None
         return files, scale
     lo, hi = scenario.camera.f_range
     if not (lo <= starts[0] * 1e-3 and starts[1] * 1e-3 <= hi):
