@@ -1,6 +1,7 @@
 """The QP's decision vector x = [q̇ (nv), ζ, σ]: joint velocities, the log-zoom rate ζ = ḟ/f (1/s) and,
-with a visibility barrier (which owns it), the visibility slack σ ≥ 0 (px/s); without one, x = [q̇, ζ]. ζ keeps the zoom column on the scale of the joint columns
-(∂p/∂ln f = p − c, in pixels), and the paper's zoom rule is a rule on ln f."""
+with a visibility barrier (which owns it), the visibility slack σ ≥ 0 (px/s); without one, x = [q̇, ζ].
+ζ keeps the zoom column on the scale of the joint columns (∂p/∂ln f = p − c, in pixels), and the paper's
+zoom rule is a rule on ln f."""
 
 from __future__ import annotations
 

@@ -385,24 +385,28 @@ def simulate(sc: Scenario, on_step=None) -> Run:
     return Run(sc, log, p_star[:, :2], outcome, message, wall, perception.events)
 
 
+def _at_widest(sc: Scenario, f: float) -> bool:
+    """Whether the lens is at its widest (f at f_min, to rounding): no zoom-out is left."""
+    return f <= sc.camera.f_range[0] * (1 + 1e-9)
+
+
 def _zoom_out(sc: Scenario, f: float) -> float | None:
     """The next focal length of a zoom-out at the zoom rule's ρ_unseen within the lens's rate limit, or
     None if the policy does not zoom out for points out of view or the lens is at its widest."""
-    f_min = sc.camera.f_range[0]
-    if not isinstance(sc.zoom, ZoomRule) or sc.zoom.rho_unseen == 0 or f <= f_min * (1 + 1e-9):
+    if not isinstance(sc.zoom, ZoomRule) or sc.zoom.rho_unseen == 0 or _at_widest(sc, f):
         return None
-    return max(f * math.exp(-sc.zoom.rho_unseen * sc.dt), f - sc.f_rate_max * sc.dt, f_min)
+    return max(f * math.exp(-sc.zoom.rho_unseen * sc.dt), f - sc.f_rate_max * sc.dt, sc.camera.f_range[0])
 
 
 def _zoom_out_event(t: float, unseen: int, f_rate: float, f: float, sc: Scenario) -> str:
     """The run event at the step a point leaves the view: what the zoom does about it."""
-    f_min = sc.camera.f_range[0]
     what = f"t = {t:.2f} s: {unseen} point{'s' if unseen > 1 else ''} out of view"
     them = "them" if unseen > 1 else "it"
     if f_rate < 0:
         return f"{what}: zooming out at {-f_rate * 1e3:.3g} mm/s until every point is back"
-    if f <= f_min * (1 + 1e-9):
-        return f"{what}: the lens is at its widest ({f_min * 1e3:g} mm), only the camera's motion can bring {them} back"
+    if _at_widest(sc, f):
+        return (f"{what}: the lens is at its widest ({sc.camera.f_range[0] * 1e3:g} mm), only the camera's motion "
+                f"can bring {them} back")
     return f"{what}: the zoom policy holds f ({sc.zoom.name})"
 
 
