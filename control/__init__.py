@@ -4,7 +4,7 @@
 - :class:`QPController`: the zoom-visibility QP over [q̇, ζ = ḟ/f, σ], composed of tasks
   (:mod:`.tasks`), constraint families (:mod:`.constraints`), both through the contracts of
   :mod:`.contract`, and a checked solve (:mod:`.solver`); strict priorities by default (two stages);
-- :mod:`.gain`: the servo gain, fixed or adaptive λ(‖s̃‖), for both laws.
+- :mod:`.gain`: the servo gain, fixed or adaptive λ(‖s̃‖, t), for both laws.
 """
 
 from .base import Command, StepInput

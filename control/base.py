@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +25,7 @@ class StepInput:
     f: float  #: focal length (m)
     delta: float  #: visibility margin δ (px); zoomvs.zoom.UNSEEN (−∞) while a target point is out of view
     dt: float  #: control period (s)
+    t: float = math.inf  #: time since the servo started or resumed (s), for the gain's smooth start; inf: long ago
 
 
 @dataclass(slots=True)

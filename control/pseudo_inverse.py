@@ -1,6 +1,6 @@
 """The paper's control law (eq. 14) for any actuation v_c = J_cam q̇, with the paper's zoom rule:
 
-    q̇ = −(Ĵ J_cam)⁺ (λ s̃ + s_f ḟ),   λ fixed (the paper's) or adaptive λ(‖s̃‖) (:mod:`.gain`).
+    q̇ = −(Ĵ J_cam)⁺ (λ s̃ + s_f ḟ),   λ fixed (the paper's) or adaptive λ(‖s̃‖, t) (:mod:`.gain`).
 
 It is the least-squares command that makes ṡ = −λ s̃. For a full-rank Ĵ (m×6, rank 6) and a full-row-
 rank J_cam it equals J_cam⁺ v_c with the camera twist v_c = −Ĵ⁺(λ s̃ + s_f ḟ); for a free camera with
@@ -33,7 +33,7 @@ def least_squares(A: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class PseudoInverseController:
-    gain: object  #: λ (1/s), or a schedule λ(‖s̃‖) (:mod:`.gain`)
+    gain: object  #: λ (1/s), or a schedule λ(‖s̃‖, t) (:mod:`.gain`)
     zoom: object  #: zoom policy with next_focal_length(f, δ, dt, f_range)
     f_range: tuple[float, float]  #: lens range (m)
     f_rate_max: float = math.inf  #: the lens's zoom-rate limit |ḟ| ≤ ḟ_max (m/s)
@@ -46,5 +46,5 @@ class PseudoInverseController:
         f_next = self.zoom.next_focal_length(inp.f, inp.delta, inp.dt, self.f_range)
         f_rate = min(max((f_next - inp.f) / inp.dt, -self.f_rate_max), self.f_rate_max)
         s = inp.s_tilde
-        qdot = -least_squares(inp.J_s.dot(inp.J_cam), self.gain(math.sqrt(s.dot(s))) * s + inp.s_f * f_rate)
+        qdot = -least_squares(inp.J_s.dot(inp.J_cam), self.gain(math.sqrt(s.dot(s)), inp.t) * s + inp.s_f * f_rate)
         return Command(qdot, f_rate)

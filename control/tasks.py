@@ -21,11 +21,11 @@ _SINGULARITY_DAMPING = 1e-9  #: ε added to the diagonal of J_cam J_camᵀ
 
 @dataclass(frozen=True)
 class FeatureTask:
-    """½ w ‖A x + λ(‖s̃‖) s̃‖², A = [Ĵ J_cam | f s_f] over (q̇, ζ): track ṡ = −λ s̃ in the feature (invariant)
-    space. ``gain`` is λ (a number: fixed) or a schedule λ(‖s̃‖) (:mod:`.gain`). Under strict priorities only
+    """½ w ‖A x + λ(‖s̃‖, t) s̃‖², A = [Ĵ J_cam | f s_f] over (q̇, ζ): track ṡ = −λ s̃ in the feature (invariant)
+    space. ``gain`` is λ (a number: fixed) or a schedule λ(‖s̃‖, t) (:mod:`.gain`). Under strict priorities only
     the hard rows come before it."""
 
-    gain: object = 0.3  #: λ (1/s) or a callable λ(‖s̃‖)
+    gain: object = 0.3  #: λ (1/s) or a callable λ(‖s̃‖, t)
     weight: float = 1.0
     stages: tuple[int, ...] = (1,)  #: strict priorities: the task of stage 1
 
@@ -42,7 +42,7 @@ class FeatureTask:
 
     def contribute(self, H: np.ndarray, c: np.ndarray, inp: StepInput, lay: Layout) -> None:
         s = inp.s_tilde
-        _normal_equations(H, c, inp.J_s, inp.J_cam, inp.s_f, inp.f, s, self.gain(math.sqrt(s.dot(s))), self.weight)
+        _normal_equations(H, c, inp.J_s, inp.J_cam, inp.s_f, inp.f, s, self.gain(math.sqrt(s.dot(s)), inp.t), self.weight)
 
 
 @njit(cache=True)

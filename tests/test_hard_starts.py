@@ -43,13 +43,27 @@ def test_the_shipped_sweep_crosses_both_bases_laws_and_spaces(sweep):
 @pytest.mark.parametrize("base, controller, name", [("paper-sim2", "pseudo-inverse", "yaw π/2"),
                                                     ("paper-sim2", "pseudo-inverse", "yaw π"),
                                                     ("paper-sim2", "qp", "yaw π/2"),
+                                                    ("paper-sim2", "qp", "yaw π"),
                                                     ("panda-qp", "pseudo-inverse", "yaw π")])
 @pytest.mark.parametrize("space", ["three-point-angle", "moment-angle"])
 def test_a_pure_rotation_about_the_optical_axis_converges_without_retreat(sweep, base, controller, space, name):
     row = _run(sweep, base, controller, space, name)
     assert row["success"] and row["outcome"] == "converged", row["message"]
-    assert row["retreat_mm"] < 1.0  # measured ≤ 0.15 mm (the QP's at π/2), ≤ 1e-9 mm (the pseudo-inverse law's)
-    assert row["time_to_converge_s"] < 15.0  # measured 1.9–6.0 s
+    assert row["retreat_mm"] < 1.0  # measured ≤ 0.22 mm (the QP's at π), ≤ 1e-9 mm (the pseudo-inverse law's)
+    assert row["time_to_converge_s"] < 15.0  # measured 1.9–6.1 s
+
+
+def test_a_gain_that_steps_at_the_start_makes_the_qp_retreat_on_the_half_turn(sweep):
+    """Why the adaptive gain starts smoothly (control.gain): stepped to 3.9 rad/s in the first period, the
+    half turn drives a corner point at the δ margin faster than the visibility barrier allows, and the
+    QP's least-squares answer mixes a step backwards into the slow-down (measured 9.4 mm; 0.22 mm with
+    the smooth start)."""
+    variant = {"base": "paper-sim2", "controller": "qp", "space": "moment-angle"}
+    task = sweep.start_of(variant, [s["name"] for s in sweep.starts].index("yaw π"))
+    sections = {**sweep.sections, "controller": {**sweep.sections["controller"], "gain_rise": 0.0}}
+    row = run_task("paper-sim2", variant, task, 0, sweep.run, sections)
+    assert row["success"], row["message"]
+    assert row["retreat_mm"] > 5.0
 
 
 @pytest.mark.parametrize("name, yaw", [("yaw π/2", np.pi / 2), ("yaw −2 + translation", 2.0)])

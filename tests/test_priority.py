@@ -95,11 +95,23 @@ def test_adaptive_gain_values_and_slope():
     assert FixedGain(0.3)(123.0) == 0.3
 
 
+def test_the_adaptive_gain_starts_smoothly_and_the_fixed_gain_does_not():
+    g = AdaptiveGain(4.0, 0.5, 20.0, rise_time=0.1)
+    steady = g(0.2)
+    assert g(0.2, 0.0) == 0.0
+    assert g(0.2, 0.1) == pytest.approx((1 - np.exp(-1)) * steady, rel=1e-14)
+    assert g(0.2, 3.0) == pytest.approx(steady, rel=1e-12)
+    assert np.all(np.diff([g(0.2, t) for t in np.linspace(0, 1, 101)]) > 0)
+    assert AdaptiveGain(4.0, 0.5, 20.0, rise_time=0.0)(0.2, 0.0) == steady  # τ = 0: a step
+    assert FixedGain(0.3)(1.0, 0.0) == 0.3  # the paper's λ from t = 0
+
+
 @pytest.mark.parametrize("keys, message", [
     ({"gain_zero": 0.4, "gain_infinity": 0.5}, "controller.gain_zero (0.4) must be at least controller.gain_infinity (0.5)"),
     ({"gain_slope": float("nan")}, "controller.gain_slope must be a finite number"),
     ({"gain_infinity": 0.0}, "controller.gain_infinity must be positive"),
     ({"gain_zero": "fast"}, "controller.gain_zero must be a number"),
+    ({"gain_rise": -0.1}, "controller.gain_rise must be non-negative (got -0.1)"),
     ({"priority": "lexicographic"}, "controller.priority"),
     ({"gain": "fast"}, 'controller.gain must be a positive finite number (a fixed gain) or "adaptive"'),
     ({"gain": -0.3}, "controller.gain must be positive (got -0.3)"),
@@ -118,7 +130,7 @@ def test_a_number_is_a_fixed_gain_and_the_paper_experiments_keep_theirs():
     fixed = load_experiment("panda-qp-lens-limit", overrides={"controller": {"gain": 0.3}}).scenario.controller
     assert fixed.tasks[0].gain == FixedGain(0.3)
     adaptive = load_experiment("paper-sim2", overrides={"controller": {"gain": "adaptive", "gain_zero": 3.0}})
-    assert adaptive.scenario.controller.gain == AdaptiveGain(3.0, 0.5, 20.0)
+    assert adaptive.scenario.controller.gain == AdaptiveGain(3.0, 0.5, 20.0, 0.1)
 
 
 @pytest.mark.parametrize("law", ["qp", "pseudo-inverse"])

@@ -92,9 +92,10 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[Any, str], Any], Any]]] = {
              "delta_max": (number(), 100.0), "rho_out": (number(non_negative=True), 0.5),
              "rho_in": (number(non_negative=True), 0.1), "rho_unseen": (number(non_negative=True), 5.0)},
     "controller": {"law": (choice(CONTROLLER_NAMES), "pseudo-inverse"),
-                   # gain: a fixed λ (the paper's 0.3), or "adaptive": λ(‖s̃‖) of gain_zero/infinity/slope
+                   # gain: a fixed λ (the paper's 0.3), or "adaptive": λ(‖s̃‖, t) of gain_zero/infinity/slope/rise
                    "gain": (gain_setting, "adaptive"), "gain_zero": (number(positive=True), 4.0),
                    "gain_infinity": (number(positive=True), 0.5), "gain_slope": (number(positive=True), 20.0),
+                   "gain_rise": (number(non_negative=True), 0.1),
                    "priority": (choice(("strict", "weighted")), "strict"), "zoom_band": (number(non_negative=True), 20.0),
                    "feature_weight": (number(positive=True), 1.0),
                    "zoom_reference": (choice(("rule", "resolution")), "rule"),
@@ -307,13 +308,13 @@ def _controller(cfg: dict, law: str, camera: ZoomCamera, f_rate_max: float, zoom
 
 
 def _gain(ctl: dict, path: Path) -> FixedGain | AdaptiveGain:
-    """[controller] gain = λ is a fixed gain (the paper's); "adaptive" (the default) is λ(‖s̃‖) (control.gain)."""
+    """[controller] gain = λ is a fixed gain (the paper's); "adaptive" (the default) is λ(‖s̃‖, t) (control.gain)."""
     if ctl["gain"] != "adaptive":
         return FixedGain(ctl["gain"])
     if ctl["gain_zero"] < ctl["gain_infinity"]:
         raise ConfigError(f"{path}: controller.gain_zero ({ctl['gain_zero']:g}) must be at least "
                           f"controller.gain_infinity ({ctl['gain_infinity']:g})")
-    return AdaptiveGain(ctl["gain_zero"], ctl["gain_infinity"], ctl["gain_slope"])
+    return AdaptiveGain(ctl["gain_zero"], ctl["gain_infinity"], ctl["gain_slope"], ctl["gain_rise"])
 
 
 def load_experiment(name_or_path: str, controller: str | None = None,

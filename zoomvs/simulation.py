@@ -247,13 +247,15 @@ def observe(sc: Scenario, plant, s_star: np.ndarray) -> Observation:
     return Observation(P_C, p, linearize(sc.space, p, K, plant.f), 1.0 / P_C[:, 2], p, plant.f, sc.space, s_star)
 
 
-def step_input(sc: Scenario, plant, obs: Observation, s_tilde: np.ndarray, eps_hat: np.ndarray) -> StepInput:
-    """The controller's input for an observation and a depth estimate (of every point). δ is the points'
-    margin, or UNSEEN while a point is out of view (the zoom policy then zooms out)."""
+def step_input(sc: Scenario, plant, obs: Observation, s_tilde: np.ndarray, eps_hat: np.ndarray,
+               t: float = math.inf) -> StepInput:
+    """The controller's input for an observation and a depth estimate (of every point), ``t`` s after the
+    servo started. δ is the points' margin, or UNSEEN while a point is out of view (the zoom policy then
+    zooms out)."""
     J_p = obs.lin.pixel_jacobian(eps_hat if obs.points is None else eps_hat[obs.points])
     delta = sc.camera.border_distance(obs.p) if obs.points is None else UNSEEN
     return StepInput(s_tilde, obs.lin.ds_dp @ J_p, obs.lin.s_f, J_p, obs.p, obs.lin.d, plant.camera_jacobian(),
-                     getattr(plant, "q", None), obs.f, delta, sc.dt)
+                     getattr(plant, "q", None), obs.f, delta, sc.dt, t)
 
 
 def simulate(sc: Scenario, on_step=None) -> Run:
@@ -280,6 +282,7 @@ def simulate(sc: Scenario, on_step=None) -> Run:
     reducible = 1.0  # of the latest Ĵ⁺s̃ evaluation, for the stall test
     unseen_before = False  # a point was out of view at the step before
     waiting = False  # too few points in view at the step before: the servo waited for the zoom
+    k_servo = 0  # the step at which the servo started or resumed (its gain starts smoothly from there)
     perception = Perception(sc, estimator, s_star)
     space_in_view, k_view = space, 0
     f_min, f_max = sc.camera.f_range
@@ -316,10 +319,11 @@ def simulate(sc: Scenario, on_step=None) -> Run:
         except GeometryError as exc:
             outcome, message = "behind-camera", f"t = {k * dt:.2f} s: {exc}"
             break
-        waiting = False
+        if waiting:
+            waiting, k_servo = False, k
         lin, eps_true, eps_hat = obs.lin, obs.eps_true, estimator.eps
         s_tilde = obs.space.error(lin.s, obs.s_star)
-        inp = step_input(sc, plant, obs, s_tilde, eps_hat)
+        inp = step_input(sc, plant, obs, s_tilde, eps_hat, (k - k_servo) * dt)
         try:
             cmd = sc.controller.command(inp)
         except QPError as exc:
