@@ -50,7 +50,7 @@ def test_a_pure_rotation_about_the_optical_axis_converges_without_retreat(sweep,
     row = _run(sweep, base, controller, space, name)
     assert row["success"] and row["outcome"] == "converged", row["message"]
     assert row["retreat_mm"] < 1.0  # measured ≤ 0.22 mm (the QP's at π), ≤ 1e-9 mm (the pseudo-inverse law's)
-    assert row["time_to_converge_s"] < 15.0  # measured 1.9–6.1 s
+    assert row["time_to_converge_s"] < 15.0  # measured 1.7–6.1 s
 
 
 def test_a_gain_that_steps_at_the_start_makes_the_qp_retreat_on_the_half_turn(sweep):
@@ -85,7 +85,7 @@ def test_the_zoom_out_start_needs_a_zoom_out_and_is_out_of_view_briefly(sweep):
         assert beyond.max() < 110.0  # 104 px at 15 mm
     row = _run(sweep, "paper-sim2", "pseudo-inverse", "three-point-angle", "zoom-out")
     assert row["success"], row["message"]
-    assert 0.0 < row["time_outside_image_s"] <= 0.8  # measured 0.29 s
+    assert 0.0 < row["time_outside_image_s"] <= 0.8  # measured 0.33 s
 
 
 NAMED = """base = "paper-sim2"

@@ -39,7 +39,7 @@ def test_the_pseudo_inverse_law_holds_the_zoom_to_the_lens_rate_limit():
 @pytest.mark.parametrize("law", ["pseudo-inverse", "qp"])
 def test_a_start_with_points_out_of_view_zooms_out_at_the_rate_limit(law):
     """paper-sim2-zoom-out: four of the 12 points start up to 104 px outside the 15 mm image (all are
-    inside at 10.5 mm). Both laws zoom out at 10 mm/s until they are back (0.29 s), and converge."""
+    inside at 10.5 mm). Both laws zoom out at 10 mm/s until they are back (0.33 s), and converge."""
     run = simulate(load_experiment("paper-sim2-zoom-out", controller=law).scenario)
     s = summarize(run)
     assert run.outcome == "converged", run.message
@@ -56,6 +56,6 @@ def test_without_the_unseen_zoom_out_the_points_stay_out_longer(tmp_path):
     path.write_text('extends = "paper-sim2-zoom-out"\n[zoom]\nrho_unseen = 0.0\n')
     run = simulate(load_experiment(str(path)).scenario)
     assert run.outcome == "converged"
-    assert summarize(run)["time_outside_image_s"] > 0.6  # 0.76 s: only the camera's motion brings them back
+    assert summarize(run)["time_outside_image_s"] > 0.6  # 0.85 s: only the camera's motion brings them back
     assert "t = 0.00 s: 4 points out of view: the zoom policy holds f (rule)" in run.events
 
