@@ -26,6 +26,10 @@ class StepInput:
     delta: float  #: visibility margin δ (px); zoomvs.zoom.UNSEEN (−∞) while a target point is out of view
     dt: float  #: control period (s)
     t: float = math.inf  #: time since the servo started or resumed (s), for the gain's smooth start; inf: long ago
+    #: the focal length (encoder reading) the features need, the zoom policy returns to it: the desired
+    #: image's f̂* while the moment-affine space reads its affine frame (biased by a principal-point error
+    #: unless f = f*); None: the zoom is free
+    f_home: float | None = None
 
 
 @dataclass(slots=True)

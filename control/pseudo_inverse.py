@@ -34,7 +34,7 @@ def least_squares(A: np.ndarray, b: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class PseudoInverseController:
     gain: object  #: λ (1/s), or a schedule λ(‖s̃‖, t) (:mod:`.gain`)
-    zoom: object  #: zoom policy with next_focal_length(f, δ, dt, f_range)
+    zoom: object  #: zoom policy with next_focal_length(f, δ, dt, f_range, f_home)
     f_range: tuple[float, float]  #: lens range (m)
     f_rate_max: float = math.inf  #: the lens's zoom-rate limit |ḟ| ≤ ḟ_max (m/s)
     name: str = "pseudo-inverse"
@@ -43,7 +43,7 @@ class PseudoInverseController:
         object.__setattr__(self, "gain", as_gain(self.gain))
 
     def command(self, inp: StepInput) -> Command:
-        f_next = self.zoom.next_focal_length(inp.f, inp.delta, inp.dt, self.f_range)
+        f_next = self.zoom.next_focal_length(inp.f, inp.delta, inp.dt, self.f_range, inp.f_home)
         f_rate = min(max((f_next - inp.f) / inp.dt, -self.f_rate_max), self.f_rate_max)
         s = inp.s_tilde
         qdot = -least_squares(inp.J_s.dot(inp.J_cam), self.gain(math.sqrt(s.dot(s)), inp.t) * s + inp.s_f * f_rate)

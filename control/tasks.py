@@ -83,7 +83,7 @@ class ZoomTask:
     rows (a zoom that had eaten the whole margin left the feature task boxed in by the barrier).
     Under strict priorities it uses only the freedom the feature task leaves."""
 
-    rule: object  #: a ZoomRule (log_rate(δ), rho_in, margins.delta_min)
+    rule: object  #: a ZoomRule (log_rate(δ, f, f_home), rho_in, margins.delta_min)
     reference: str = "rule"
     weight: float = 1.0
     band: float = 20.0  #: px above δ_min that a resolution-seeking zoom-in may not consume
@@ -95,15 +95,15 @@ class ZoomTask:
         if not (math.isfinite(self.band) and self.band >= 0):
             raise ConfigError(f"qp: zoom_band must be a non-negative finite number (got {self.band})")
 
-    def reference_rate(self, delta: float) -> float:
-        """ζ_ref (1/s) for the margin δ."""
-        if self.reference == "resolution" and delta > self.rule.margins.delta_min + self.band:
+    def reference_rate(self, delta: float, f: float | None = None, f_home: float | None = None) -> float:
+        """ζ_ref (1/s) for the margin δ (and the rule's return to ``f_home`` where the features need it)."""
+        if self.reference == "resolution" and f_home is None and delta > self.rule.margins.delta_min + self.band:
             return self.rule.rho_in
-        return self.rule.log_rate(delta)
+        return self.rule.log_rate(delta, f, f_home)
 
     def contribute(self, H: np.ndarray, c: np.ndarray, inp: StepInput, lay: Layout) -> None:
         H[lay.zeta, lay.zeta] += self.weight
-        c[lay.zeta] -= self.weight * self.reference_rate(inp.delta)
+        c[lay.zeta] -= self.weight * self.reference_rate(inp.delta, inp.f, inp.f_home)
 
 
 @dataclass(frozen=True)

@@ -50,7 +50,7 @@ def time_control_step(experiment: str, steps: int = 5000) -> tuple[dict[str, np.
     sc = load_experiment(experiment).scenario
     run = simulate(sc)
     log, space = run.log, sc.space
-    s_star = space.features(sc.desired_image())
+    s_star = space.features(sc.desired_image(), sc.desired_intrinsics())
     plant, estimator = sc.make_plant(), sc.make_estimator()
     is_qp = sc.controller.name == "qp"
     names = ["kinematics", "features+jacobians", "depth update"] + (["qp assembly", "qp solve"] if is_qp else ["control law"])

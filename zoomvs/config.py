@@ -29,7 +29,7 @@ from .sensing import BETWEEN_FRAMES, Sensing, latency_in_frames
 from .schema import REQUIRED, boolean, choice, integer, number, string, string_list, validate, vector
 from .geometry import points_in_frame, pose, rotation_from_rotvec
 from .simulation import Scenario, Tolerances
-from .spaces import SPACE_NAMES, make_space
+from .spaces import SPACE_NAMES, affine_weight, make_space
 from .zoom import ZOOM_NAMES, Margins, ZoomRule, make_zoom
 
 CONTROLLER_NAMES = ("pseudo-inverse", "qp")
@@ -80,7 +80,11 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[Any, str], Any], Any]]] = {
                  "max_condition": (number(positive=True), 100.0), "angle_weight": (number(positive=True), None),
                  # the moment space's orientation angle (resolves the half turn about the optical axis); the
                  # angle's weight is angle_weight, by default 1 with three-point-angle and 0.1 with moment_angle
-                 "moment_angle": (boolean, False)},
+                 "moment_angle": (boolean, False),
+                 # the moment space's affine frame read through K̂(f̂) (centroid and spread in normalized
+                 # coordinates, spaces/moment.py): the affine motions the invariants cannot see
+                 "affine": (boolean, False), "affine_gate": (number(positive=True), 0.05),
+                 "affine_scale": (number(positive=True), 0.1)},
     "depth": {"estimator": (choice(ESTIMATOR_NAMES), "adaptive"), "initial": (_initial_depths, "start"),
               "initial_scale": (number(positive=True), 1.0), "initial_error": (number(non_negative=True), 0.0),
               "seed": (integer(non_negative=True), 0),
@@ -90,7 +94,9 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[Any, str], Any], Any]]] = {
               "depth_range": (vector(2, positive=True), None)},  # m; by default [z̄₀/20, 5 z̄₀]
     "zoom": {"policy": (choice(ZOOM_NAMES), "rule"), "delta_min": (number(), 40.0),
              "delta_max": (number(), 100.0), "rho_out": (number(non_negative=True), 0.5),
-             "rho_in": (number(non_negative=True), 0.1), "rho_unseen": (number(non_negative=True), 5.0)},
+             "rho_in": (number(non_negative=True), 0.1), "rho_unseen": (number(non_negative=True), 5.0),
+             # the return to the desired image's f while the features need it (moment-angle-affine, near the goal)
+             "rho_home": (number(non_negative=True), 1.0)},
     "controller": {"law": (choice(CONTROLLER_NAMES), "pseudo-inverse"),
                    # gain: a fixed λ (the paper's 0.3), or "adaptive": λ(‖s̃‖, t) of gain_zero/infinity/slope/rise
                    "gain": (gain_setting, "adaptive"), "gain_zero": (number(positive=True), 4.0),
@@ -357,9 +363,17 @@ def load_experiment(name_or_path: str, controller: str | None = None,
             space.validate(p, label)
         except GeometryError as exc:
             raise GeometryError(f"{path}: {exc}") from None
+    if feat["affine"] and not feat["moment_angle"]:
+        raise ConfigError(f"{path}: features.affine = true needs the moment space with its angle "
+                          f"(features.space = \"moment\", moment_angle = true), whose angle gates it")
     if feat["moment_angle"]:  # the angle is measured against the desired image (p is the desired image's here)
-        weight = {} if feat["angle_weight"] is None else {"angle_weight": feat["angle_weight"]}
-        space = make_space("moment", with_angle=True, reference=p, **weight)
+        options = {} if feat["angle_weight"] is None else {"angle_weight": feat["angle_weight"]}
+        if feat["affine"]:
+            model = _camera_model(cfg["calibration"], camera, path) or camera
+            options["affine_weight"] = feat["affine_scale"] * affine_weight(
+                p, model.intrinsics(cfg["calibration"]["f_scale"] * f_goal))
+            options["affine_gate"] = feat["affine_gate"]
+        space = make_space("moment", with_angle=True, reference=p, **options)
 
     depth = cfg["depth"]
     eps0 = _initial_inverse_depths(depth, points, X_start, path)
@@ -377,7 +391,7 @@ def load_experiment(name_or_path: str, controller: str | None = None,
         raise ConfigError(f"{path}: [depth]: {exc}") from None
 
     zoom_cfg = cfg["zoom"]
-    zoom_options = {k: zoom_cfg[k] for k in ("rho_out", "rho_in", "rho_unseen")} if zoom_cfg["policy"] == "rule" else {}
+    zoom_options = {k: zoom_cfg[k] for k in ("rho_out", "rho_in", "rho_unseen", "rho_home")} if zoom_cfg["policy"] == "rule" else {}
     try:
         zoom = make_zoom(zoom_cfg["policy"], Margins(zoom_cfg["delta_min"], zoom_cfg["delta_max"]), **zoom_options)
     except ConfigError as exc:

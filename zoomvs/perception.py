@@ -135,7 +135,7 @@ class Perception:
                 space = restrict(sc.space, points, self.p_star, frame.p, in_use)
             except GeometryError as exc:
                 raise TargetLost(f"t = {frame.k * sc.dt:.2f} s: {exc}") from None
-            self.subsets[key] = (space, space.features(self.p_star[points]))
+            self.subsets[key] = (space, space.features(self.p_star[points], sc.desired_intrinsics()))
         space, s_star = self.subsets[key]
         p = frame.p if points is None else frame.p[points]
         view = FrameView(space, s_star, points, key, p, linearize(space, p, self.model.intrinsics(frame.f), frame.f))

@@ -169,6 +169,10 @@ class Scenario:
     def desired_image(self) -> np.ndarray:
         return self.camera.project(points_in_frame(self.X_goal, self.points_W), self.f_goal)
 
+    def desired_intrinsics(self) -> np.ndarray:
+        """K̂(f̂*): the controller's camera model at the encoder's reading of the desired image's f."""
+        return (self.camera_model or self.camera).intrinsics(self.sensing.f_scale * self.f_goal)
+
 
 @dataclass
 class RunLog:
@@ -254,8 +258,13 @@ def step_input(sc: Scenario, plant, obs: Observation, s_tilde: np.ndarray, eps_h
     zooms out)."""
     J_p = obs.lin.pixel_jacobian(eps_hat if obs.points is None else eps_hat[obs.points])
     delta = sc.camera.border_distance(obs.p) if obs.points is None else UNSEEN
-    return StepInput(s_tilde, obs.lin.ds_dp @ J_p, obs.lin.s_f, J_p, obs.p, obs.lin.d, plant.camera_jacobian(),
-                     getattr(plant, "q", None), obs.f, delta, sc.dt, t)
+    J_s, s_f = obs.lin.ds_dp @ J_p, obs.lin.s_f
+    f_home = sc.sensing.f_scale * sc.f_goal if obs.space.needs_desired_zoom(s_tilde) else None
+    weights = obs.space.task_weights(s_tilde)
+    if weights is not None:  # the task's metric G: the controllers track G ṡ = −λ G s̃
+        s_tilde, J_s, s_f = weights * s_tilde, weights[:, None] * J_s, weights * s_f
+    return StepInput(s_tilde, J_s, s_f, J_p, obs.p, obs.lin.d, plant.camera_jacobian(),
+                     getattr(plant, "q", None), obs.f, delta, sc.dt, t, f_home)
 
 
 def simulate(sc: Scenario, on_step=None) -> Run:
@@ -266,7 +275,7 @@ def simulate(sc: Scenario, on_step=None) -> Run:
     space, tol = sc.space, sc.tolerances
     p_star = sc.desired_image()
     space.validate(p_star, "desired")
-    s_star = space.features(p_star)
+    s_star = space.features(p_star, sc.desired_intrinsics())
     plant = sc.make_plant()
     estimator: DepthEstimator = sc.make_estimator()
     noisy = sc.sensing.noisy
@@ -330,13 +339,13 @@ def simulate(sc: Scenario, on_step=None) -> Run:
             outcome, message = "solver-failure", f"t = {k * dt:.2f} s: {exc}"
             break
         twist = inp.J_cam @ cmd.qdot
-        J, delta, q = inp.J_s, inp.delta, inp.q
+        J, s_task, delta, q = inp.J_s, inp.s_tilde, inp.delta, inp.q  # the task: G s̃ and G Ĵ
         if delta == UNSEEN and not unseen_before:
             perception.events.append(_zoom_out_event(k * dt, n - len(obs.points), cmd.f_rate, f, sc))
         unseen_before = delta == UNSEEN
 
         err = math.sqrt(s_tilde @ s_tilde)
-        gradient = J.T @ s_tilde
+        gradient = J.T @ s_task
         log.t[k], log.X_WC[k], log.f[k], log.f_rate[k] = k * dt, plant.X_WC, f, cmd.f_rate
         log.p[k], log.eps_hat[k], log.eps_true[k] = obs.p_true[:, :2], eps_hat, eps_true
         log.s_tilde[k, :len(s_tilde)], log.s_tilde[k, len(s_tilde):] = s_tilde, np.nan  # fewer features with points out of view
@@ -352,7 +361,7 @@ def simulate(sc: Scenario, on_step=None) -> Run:
         best[k] = err if k == k_view else min(err, best[k - 1])
         if not noisy:  # under noise ‖s̃‖ has a floor: the run goes to its time limit, then its steady state is judged
             if err < tol.features or (k - k_view) % stride == 0:  # the stop test (see Tolerances)
-                motion = RemainingMotion.of(J, s_tilde, tol)
+                motion = RemainingMotion.of(J, s_task, tol)
                 best_motion[k] = motion.size if k == k_view else min(motion.size, best_motion[k - 1])
                 reducible = motion.reducible
                 if err < tol.features and motion.size < tol.stop_fraction:

@@ -43,7 +43,8 @@ FACTORS: dict[str, dict[Any, dict[str, dict[str, Any]]]] = {
     "joint_limits": {True: {"controller": {"joint_limits": True}}, False: {"controller": {"joint_limits": False}}},
     "depth": {name: {"depth": {"estimator": name}} for name in ("fixed", "adaptive", "true")},
     "space": {**{name: {"features": {"space": name}} for name in ("three-point", "three-point-angle", "moment", "pixel")},
-              "moment-angle": {"features": {"space": "moment", "moment_angle": True}}},
+              "moment-angle": {"features": {"space": "moment", "moment_angle": True}},
+              "moment-angle-affine": {"features": {"space": "moment", "moment_angle": True, "affine": True}}},
 }
 #: factors that take numbers: name -> (section, key) of the experiment key they set (and whose check they pass)
 NUMERIC_FACTORS = {"pixel_noise": ("sensing", "pixel_noise_px"), "quantization": ("sensing", "quantization_px"),

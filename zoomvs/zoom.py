@@ -45,25 +45,31 @@ class ZoomRule:
     rho_out: float = 0.5  #: 1/s
     rho_in: float = 0.1  #: 1/s
     rho_unseen: float = 5.0  #: 1/s, while a point is out of view
+    rho_home: float = 1.0  #: 1/s, the return to f_home while the features need it
     name: str = "rule"
 
     def __post_init__(self) -> None:
-        if self.rho_out < 0 or self.rho_in < 0 or self.rho_unseen < 0:
-            raise ConfigError(f"zoom: rho_out, rho_in and rho_unseen must be non-negative (got {self.rho_out}, "
-                              f"{self.rho_in}, {self.rho_unseen})")
+        if min(self.rho_out, self.rho_in, self.rho_unseen, self.rho_home) < 0:
+            raise ConfigError(f"zoom: rho_out, rho_in, rho_unseen and rho_home must be non-negative (got {self.rho_out}, "
+                              f"{self.rho_in}, {self.rho_unseen}, {self.rho_home})")
 
-    def log_rate(self, delta: float) -> float:
-        """d ln f / dt for the margin δ."""
+    def log_rate(self, delta: float, f: float | None = None, f_home: float | None = None) -> float:
+        """d ln f / dt for the margin δ. With ``f_home`` (a focal length the features need: the desired
+        image's, see StepInput.f_home) the zoom returns to it at ρ_home ln(f_home / f) instead of zooming in
+        or holding; a point at or past the margin still zooms it out."""
         if delta == UNSEEN:
             return -self.rho_unseen
         if delta < self.margins.delta_min:
             return -self.rho_out
+        if f_home is not None:
+            return self.rho_home * math.log(f_home / f)
         if delta > self.margins.delta_max:
             return self.rho_in
         return 0.0
 
-    def next_focal_length(self, f: float, delta: float, dt: float, f_range: tuple[float, float]) -> float:
-        return min(max(f * math.exp(self.log_rate(delta) * dt), f_range[0]), f_range[1])
+    def next_focal_length(self, f: float, delta: float, dt: float, f_range: tuple[float, float],
+                          f_home: float | None = None) -> float:
+        return min(max(f * math.exp(self.log_rate(delta, f, f_home) * dt), f_range[0]), f_range[1])
 
 
 @dataclass(frozen=True)
@@ -73,7 +79,8 @@ class FixedZoom:
     margins: Margins = field(default_factory=Margins)
     name: str = "fixed"
 
-    def next_focal_length(self, f: float, delta: float, dt: float, f_range: tuple[float, float]) -> float:
+    def next_focal_length(self, f: float, delta: float, dt: float, f_range: tuple[float, float],
+                          f_home: float | None = None) -> float:
         return f
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from ..errors import ConfigError
 from .base import FeatureSpace, Linearization, linearize
-from .moment import MomentSpace
+from .moment import MomentSpace, affine_weight
 from .pixel import PixelSpace
 from .three_point import ThreePointSpace, normalized_condition
 
@@ -19,9 +19,10 @@ def make_space(name: str, references: tuple[int, int, int] = (0, 1, 2), **option
     if name in ("three-point", "three-point-angle"):
         return ThreePointSpace(references, with_angle=name == "three-point-angle", **options)
     if name == "moment":
-        unknown = sorted(set(options) - {"with_angle", "angle_weight", "reference"})
+        unknown = sorted(set(options) - {"with_angle", "angle_weight", "reference", "affine_weight", "affine_gate"})
         if unknown:
-            raise ConfigError(f"feature space 'moment' takes with_angle, angle_weight, reference (got {unknown})")
+            raise ConfigError(f"feature space 'moment' takes with_angle, angle_weight, reference, affine_weight, "
+                              f"affine_gate (got {unknown})")
         return MomentSpace(**options)
     if options:
         raise ConfigError(f"feature space {name!r} takes no options (got {sorted(options)})")
@@ -30,5 +31,5 @@ def make_space(name: str, references: tuple[int, int, int] = (0, 1, 2), **option
     raise ConfigError(f"unknown feature space {name!r}; allowed: {', '.join(SPACE_NAMES)}")
 
 
-__all__ = ["FeatureSpace", "Linearization", "linearize", "make_space", "SPACE_NAMES", "MomentSpace",
+__all__ = ["FeatureSpace", "Linearization", "linearize", "make_space", "SPACE_NAMES", "MomentSpace", "affine_weight",
            "PixelSpace", "ThreePointSpace", "normalized_condition"]

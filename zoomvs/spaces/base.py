@@ -8,7 +8,8 @@ here, for every space: with ṗ_i = J_i v_c + (∂p_i/∂f) ḟ,
 
 where, with c = (u0, v0), A = K[:2, :2] and d_i = p_i − c: K L_t(m_i) = [−A | d_i] (at unit inverse
 depth) and ∂p_i/∂f = d_i / f. So W(v)[:, i] = D_i [−A | d_i] v, J_R = D · K L_R(m) and s_f = D d / f
-(zero in the invariant spaces), and Ĵ(ε̂) = [D diag(ε̂ ⊗ 1₂) T | J_R] with T the stacked [−A | d_i].
+(zero in the invariant spaces; a space that also reads K̂(f) adds its ∂s/∂f at fixed p), and
+Ĵ(ε̂) = [D diag(ε̂ ⊗ 1₂) T | J_R] with T the stacked [−A | d_i].
 """
 
 from __future__ import annotations
@@ -30,12 +31,31 @@ class FeatureSpace(ABC):
     invariant: bool = True
 
     @abstractmethod
-    def features(self, p: np.ndarray) -> np.ndarray:
-        """s(p), shape (m,)."""
+    def features(self, p: np.ndarray, K: np.ndarray | None = None) -> np.ndarray:
+        """s(p), shape (m,); ``K`` = K̂(f̂), read only by spaces that :attr:`uses_intrinsics`."""
 
     @abstractmethod
-    def sensitivity(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(s, D) with D = ∂s/∂p of shape (m, 2n), column 2j + c for coordinate c of point j."""
+    def sensitivity(self, p: np.ndarray, K: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(s, D) with D = ∂s/∂p (at fixed K) of shape (m, 2n), column 2j + c for coordinate c of point j."""
+
+    @property
+    def uses_intrinsics(self) -> bool:
+        """True if s reads K̂(f̂) besides the pixels (then its desired features need K̂(f̂*))."""
+        return False
+
+    def zoom_derivative(self, s: np.ndarray, f: float) -> np.ndarray | None:
+        """∂s/∂f at fixed pixels, through K̂(f) (None: s reads the pixels only)."""
+        return None
+
+    def needs_desired_zoom(self, s_tilde: np.ndarray) -> bool:
+        """True if, at the error s̃, the servo reads features that a wrong K̂ biases unless f = f* (the
+        zoom policy then returns the lens to the desired image's f̂*)."""
+        return False
+
+    def task_weights(self, s_tilde: np.ndarray) -> np.ndarray | None:
+        """Row weights G of the servo task at the error s̃ (the controllers track G ṡ = −λ G s̃ with G Ĵ;
+        None: G = I). A metric of the task, not a feature: s, Ĵ and the depth law do not change."""
+        return None
 
     def error(self, s: np.ndarray, s_star: np.ndarray) -> np.ndarray:
         """s̃ = s − s* (spaces with angles wrap them)."""
@@ -116,8 +136,9 @@ def _unit_rows(a00: float, a01: float, a11: float, u0: float, v0: float, n: int)
 
 
 def linearize(space: FeatureSpace, p: np.ndarray, K: np.ndarray, f: float) -> Linearization:
-    """Evaluate s and its model at pixel points p seen with intrinsics K = K(f) (zoom encoder)."""
-    s, D = space.sensitivity(p)
+    """Evaluate s and its model at pixel points p seen with intrinsics K = K(f) (zoom encoder). A space
+    that reads K̂(f) adds its own ∂s/∂f at fixed p to s_f."""
+    s, D = space.sensitivity(p, K)
     n = len(p)
     (a00, a01, u0), (_, a11, v0) = K[:2].tolist()
     rows, center = _unit_rows(a00, a01, a11, u0, v0, n)
@@ -132,4 +153,8 @@ def linearize(space: FeatureSpace, p: np.ndarray, K: np.ndarray, f: float) -> Li
     J_1[:, :, 3:] = K[:2, :2].dot(L_R).reshape(2, 3, n).transpose(2, 0, 1)  # K L_R(m_i) = A L_R(m_i)
     J_1 = J_1.reshape(2 * n, 6)
     d = J_1[:, 2]
-    return Linearization(s=s, ds_dp=D, J_1=J_1, d=d, J_R=D.dot(J_1[:, 3:]), s_f=D.dot(d) / f)
+    s_f = D.dot(d) / f
+    explicit = space.zoom_derivative(s, f)
+    if explicit is not None:
+        s_f += explicit
+    return Linearization(s=s, ds_dp=D, J_1=J_1, d=d, J_R=D.dot(J_1[:, 3:]), s_f=s_f)

@@ -29,6 +29,23 @@ dq̂_i = R(−φ) dq_i − J₂ q̂_i dφ. Measured on the paper's target: q + �
 an angle of the image's own shape, arg Σ |z_i|² z_i, 8× more sensitive to the perspective deformation of
 v_z than to ω_z) lets pseudo-inverse steps translate far to change φ and lose the target from half turns
 away from the goal position; q̂ + φ converges from them.
+
+The affine frame (``affine_weight``; the "moment-affine" spaces, issue 12). q is blind to every affine map
+of the image, and in front of a nearly planar target lateral and optical-axis translations are nearly
+affine: they are seen only through the target's relief, so pixel noise becomes a pose error 200× that of
+pixel IBVS. T itself is that affine frame (T = K T_m: T_m's top rows are the points' centroid and the
+Cholesky factor of their covariance, in normalized coordinates). Read through the controller's K̂(f̂)
+(the zoom encoder), T_m = K̂(f̂)⁻¹ T does not change with the zoom; s appends w (a, b, c, d, e) of
+
+    T_m = [[a, b, c], [0, d, e], [0, 0, 1]],   w = √n / √(a* d*),
+
+before φ (the desired image's a*, d* under K̂(f̂*)). With that w the metric of s is, to first order, that
+of the pixels divided by the spread √(a* d*) K̂: Σ_i ‖δp_i‖² = n ‖δT‖²_F + Σ_i ‖T δq_i‖² (the q_i are
+centred and white). Differentials: dT_m = T_m X (X as above; only T_m's 2 × 2 linear part enters, X's last
+row is zero), and at fixed p, ∂T_m/∂f = −T_m[:2]/f (K's linear part is ∝ f), so that the zoom's own image
+motion (∂p/∂f = d/f) and K̂(f)'s change cancel: s_f = 0 when K̂ is right. A wrong scale of K̂ (ku, kv, f̂)
+scales T_m and T_m* alike, so the goal stays s̃ = 0; a wrong principal point shifts c, e by
+(ĉ − c)/(k̂ f) — the same shift at f and f* only when f = f*.
 """
 
 from __future__ import annotations
@@ -48,6 +65,12 @@ _UPPER_HALF_DIAG = np.triu(np.ones((3, 3))) - 0.5 * np.eye(3)
 #: Sim 2 with yaw in (−π, π), adaptive depths, 0.1 converges in 30/30 (median 39.3 s), 0.3 in 24/30, 1 in
 #: 18/30 and 3 in 15/30 (stalls in false equilibria of the depth estimate).
 DEFAULT_ANGLE_WEIGHT = 0.1
+
+#: φ₀ (rad) of the affine rows' task weight exp(−(φ̃/φ₀)⁴) (see MomentSpace.task_weights)
+DEFAULT_AFFINE_GATE = 0.05
+
+#: the entries (a, b, c, d, e) of T_m's top rows [[a, b, c], [0, d, e]]
+_AFFINE_ENTRIES = (np.array((0, 0, 0, 1, 1)), np.array((0, 1, 2, 1, 2)))
 
 
 def reversed_cholesky(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -75,23 +98,43 @@ def normalized_points(p: np.ndarray) -> np.ndarray:
     return p @ T_inv[:2].T
 
 
+def affine_weight(p_star: np.ndarray, K_star: np.ndarray) -> float:
+    """w = √n / √(a* d*) of the desired image p* seen through K̂(f̂*) (see the module docstring)."""
+    T, _ = reversed_cholesky(p_star.T @ p_star / len(p_star))
+    T_m = np.linalg.solve(K_star, T)
+    return math.sqrt(len(p_star) / (T_m[0, 0] * T_m[1, 1]))
+
+
 class MomentSpace(FeatureSpace):
     """Parameters: ``with_angle`` (append φ, the orientation of the normalized points relative to the
-    ``reference`` image's: the desired image p*, required with the angle), ``angle_weight`` (φ's weight)."""
+    ``reference`` image's: the desired image p*, required with the angle), ``angle_weight`` (φ's weight),
+    ``affine_weight`` (append w (a, b, c, d, e) of the affine frame T_m = K̂(f̂)⁻¹ T; :func:`affine_weight`)."""
 
     name = "moment"
 
     def __init__(self, with_angle: bool = False, angle_weight: float = DEFAULT_ANGLE_WEIGHT,
-                 reference: np.ndarray | None = None) -> None:
+                 reference: np.ndarray | None = None, affine_weight: float | None = None,
+                 affine_gate: float = DEFAULT_AFFINE_GATE) -> None:
         self.with_angle = with_angle
         self.angle_weight = angle_weight
         self.reference = None
+        self.affine_weight = affine_weight  #: w of the affine frame's entries (None: no affine frame)
+        self.affine_gate = affine_gate  #: φ₀ (rad) of the affine rows' task weight g(φ̃)
+        if affine_weight is not None and not (math.isfinite(affine_weight) and affine_weight > 0):
+            raise ConfigError(f"moment space: the affine weight must be a positive finite number (got {affine_weight})")
+        if not (math.isfinite(affine_gate) and affine_gate > 0):
+            raise ConfigError(f"moment space: affine_gate must be a positive finite number (got {affine_gate})")
         if with_angle:
             if reference is None:
                 raise ConfigError("moment space: the orientation angle needs the desired image as its reference")
             self.validate(reference, "desired")
             self.reference = normalized_points(reference)
             self.name = "moment-angle"
+        if affine_weight is not None:
+            if not with_angle:
+                raise ConfigError("moment space: the affine frame needs the orientation angle (with_angle), which gates it")
+            self.name += "-affine"
+            self.invariant = False  # the affine frame reads K̂(f̂)
 
     def validate(self, p: np.ndarray, image: str) -> None:
         if len(p) < 3:
@@ -108,17 +151,67 @@ class MomentSpace(FeatureSpace):
         B = float(r[:, 0].dot(q[:, 1]) - r[:, 1].dot(q[:, 0]))
         return math.atan2(B, A), A, B
 
-    def features(self, p: np.ndarray) -> np.ndarray:
-        q = normalized_points(p)
-        if not self.with_angle:
-            return q.ravel()
-        phi = self._angle(q)[0]
-        c, s = math.cos(phi), math.sin(phi)
-        return np.append(q.dot(((c, -s), (s, c))).ravel(), self.angle_weight * phi)  # q̂_i = R(−φ) q_i, φ
+    @property
+    def uses_intrinsics(self) -> bool:
+        return self.affine_weight is not None
 
-    def sensitivity(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _affine(self, T: np.ndarray, K: np.ndarray | None) -> np.ndarray:
+        """T_m[:2] = K̂⁻¹ T's top rows (2×3)."""
+        if K is None:
+            raise ConfigError(f"{self.name} space: the affine frame needs the intrinsics K̂(f̂)")
+        return np.linalg.solve(K[:2, :2], T[:2] - np.outer(K[:2, 2], (0.0, 0.0, 1.0)))
+
+    def features(self, p: np.ndarray, K: np.ndarray | None = None) -> np.ndarray:
+        T, T_inv = reversed_cholesky(p.T @ p / len(p))
+        q = p @ T_inv[:2].T
+        if not self.with_angle and self.affine_weight is None:
+            return q.ravel()
+        parts = [q.ravel()]
+        if self.with_angle:
+            phi = self._angle(q)[0]
+            c, s = math.cos(phi), math.sin(phi)
+            parts = [q.dot(((c, -s), (s, c))).ravel()]  # q̂_i = R(−φ) q_i
+        if self.affine_weight is not None:
+            parts.append(self.affine_weight * self._affine(T, K)[_AFFINE_ENTRIES])
+        if self.with_angle:
+            parts.append([self.angle_weight * phi])
+        return np.concatenate(parts)
+
+    def zoom_derivative(self, s: np.ndarray, f: float) -> np.ndarray | None:
+        """∂s/∂f at fixed pixels (the affine frame's −w T_m/f; None: s reads the pixels only)."""
+        if self.affine_weight is None:
+            return None
+        rate = np.zeros(len(s))
+        rows = self._affine_rows(len(s))
+        rate[rows] = -s[rows] / f
+        return rate
+
+    def _gate(self, s_tilde: np.ndarray) -> float:
+        """g = exp(−(φ̃/φ₀)⁴), φ̃ the orientation error."""
+        return math.exp(-(s_tilde[-1] / (self.angle_weight * self.affine_gate)) ** 4)
+
+    def task_weights(self, s_tilde: np.ndarray) -> np.ndarray | None:
+        """1 on the invariant rows, :meth:`_gate` g on the affine rows: the servo reads the affine frame once
+        the turn about the optical axis is nearly done (at any weight ≥ 0.1 w the affine rows made a half
+        turn stall: they move the centroid by translating while φ still asks for the turn)."""
+        if self.affine_weight is None:
+            return None
+        weights = np.ones(len(s_tilde))
+        weights[self._affine_rows(len(s_tilde))] = self._gate(s_tilde)
+        return weights
+
+    def needs_desired_zoom(self, s_tilde: np.ndarray) -> bool:
+        """While the affine rows weigh more than half (g > ½): their centroid is biased by a principal-point
+        error of K̂ unless f = f*."""
+        return self.affine_weight is not None and self._gate(s_tilde) > 0.5
+
+    def _affine_rows(self, m: int) -> slice:
+        end = m - 1 if self.with_angle else m
+        return slice(end - len(_AFFINE_ENTRIES[0]), end)
+
+    def sensitivity(self, p: np.ndarray, K: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         n = len(p)
-        _, T_inv = reversed_cholesky(p.T @ p / n)
+        T, T_inv = reversed_cholesky(p.T @ p / n)
         q = p.dot(T_inv.T)  # n×3
         t = T_inv[:, :2]  # t_c = T⁻¹ e_c, c ∈ {u, v}
         # direction dp_j = e_c: Y = (t_c q_jᵀ + q_j t_cᵀ) / n; −X for the rows a ∈ {u, v} only, stored (j, c, a, b)
@@ -129,8 +222,14 @@ class MomentSpace(FeatureSpace):
         diagonal = np.arange(n)
         D[diagonal, :, :, diagonal] += t[:2].T
         D = D.transpose(3, 2, 0, 1).reshape(2 * n, 2 * n)
+        if self.affine_weight is not None:  # dT_m = T_m X over the directions (j, c): (5, 2n)
+            T_m = self._affine(T, K)
+            D_affine = np.einsum("ra,jcab->rbjc", -self.affine_weight * T_m[:, :2], neg_X)[_AFFINE_ENTRIES].reshape(5, 2 * n)
+            s_affine = self.affine_weight * T_m[_AFFINE_ENTRIES]
         if not self.with_angle:
-            return q[:, :2].ravel(), D
+            if self.affine_weight is None:
+                return q[:, :2].ravel(), D
+            return np.concatenate((q[:, :2].ravel(), s_affine)), np.vstack((D, D_affine))
         phi, A, B = self._angle(q)
         scale = 1.0 / (A * A + B * B)
         r = self.reference
@@ -146,7 +245,10 @@ class MomentSpace(FeatureSpace):
         np.matmul(rotate_back, D.reshape(n, 2, 2 * n), out=D_out[:-1].reshape(n, 2, 2 * n))
         D_out[:-1] -= np.column_stack((-q_hat[:, 1], q_hat[:, 0])).reshape(2 * n, 1) * D_phi
         D_out[-1] = self.angle_weight * D_phi
-        return np.append(q_hat.ravel(), self.angle_weight * phi), D_out
+        if self.affine_weight is None:
+            return np.append(q_hat.ravel(), self.angle_weight * phi), D_out
+        return (np.concatenate((q_hat.ravel(), s_affine, [self.angle_weight * phi])),
+                np.vstack((D_out[:-1], D_affine, D_out[-1:])))
 
     def error(self, s: np.ndarray, s_star: np.ndarray) -> np.ndarray:
         return angle_last_error(s, s_star, self.angle_weight) if self.with_angle else s - s_star

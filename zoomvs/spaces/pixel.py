@@ -12,8 +12,8 @@ class PixelSpace(FeatureSpace):
     name = "pixel"
     invariant = False
 
-    def features(self, p: np.ndarray) -> np.ndarray:
+    def features(self, p: np.ndarray, K: np.ndarray | None = None) -> np.ndarray:
         return p[:, :2].ravel()
 
-    def sensitivity(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def sensitivity(self, p: np.ndarray, K: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         return self.features(p), np.eye(2 * len(p))

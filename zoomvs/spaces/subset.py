@@ -22,7 +22,8 @@ from .pixel import PixelSpace
 from .three_point import ThreePointSpace, normalized_condition
 
 #: the fewest visible points each space can servo on (the three-point space needs a point besides its references)
-MIN_POINTS = {"three-point": 4, "three-point-angle": 4, "moment": 3, "moment-angle": 3, "pixel": 3}
+MIN_POINTS = {"three-point": 4, "three-point-angle": 4, "moment": 3, "moment-angle": 3, "moment-angle-affine": 3,
+              "pixel": 3}
 
 
 def restrict(space: FeatureSpace, visible: np.ndarray, p_star: np.ndarray, p: np.ndarray,
@@ -39,7 +40,8 @@ def restrict(space: FeatureSpace, visible: np.ndarray, p_star: np.ndarray, p: np
     if isinstance(space, MomentSpace):
         if not space.with_angle:
             return MomentSpace()
-        return MomentSpace(True, space.angle_weight, reference=p_star[visible])
+        return MomentSpace(True, space.angle_weight, reference=p_star[visible], affine_weight=space.affine_weight,
+                           affine_gate=space.affine_gate)
     if isinstance(space, PixelSpace):
         return PixelSpace()
     position = {int(point): i for i, point in enumerate(visible)}

@@ -103,13 +103,13 @@ class ThreePointSpace(FeatureSpace):
         q = p[others].dot(Qinv.T, out=s[:3 * len(C1)].reshape(len(C1), 3))  # row k: q of point others[k]
         return s, Qinv, q, layout
 
-    def features(self, p: np.ndarray) -> np.ndarray:
+    def features(self, p: np.ndarray, K: np.ndarray | None = None) -> np.ndarray:
         s = self._coordinates(p)[0]
         if self.with_angle:
             s[-1] = self.angle_weight * self._angle(p)[0]
         return s
 
-    def sensitivity(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def sensitivity(self, p: np.ndarray, K: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         n = len(p)
         s, Qinv, q, (_, _, C1, R, E) = self._coordinates(p)
         n_o = len(C1)
