@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from zoomvs.depth import AdaptiveDepth, DepthObservation, TrueDepth, make_estimator
+from zoomvs.depth import AdaptiveDepth, DepthFilter, DepthObservation, TrueDepth, make_estimator
 from zoomvs.errors import ConfigError
 
 from conftest import run_experiment
@@ -60,6 +60,21 @@ def test_bad_estimator_options_are_errors():
         make_estimator("kalman", np.ones(3))
     with pytest.raises(ConfigError, match="depth_range"):
         AdaptiveDepth(np.ones(3), depth_range=(2.0, 1.0))
+
+
+def test_the_pixel_noise_assumed_chooses_the_adaptive_law():
+    """noise_px = 0 (the default) is the γ1/γ2 law; σ > 0 the filter of tests/test_depth_noise.py, on the
+    same depth range, with the same checks."""
+    assert type(make_estimator("adaptive", np.ones(3))) is AdaptiveDepth
+    assert type(make_estimator("adaptive", np.ones(3), gamma1=1.0, noise_px=0.0)) is AdaptiveDepth
+    est = make_estimator("adaptive", np.array([2.0, 0.5, 0.25]), gamma1=1.0, noise_px=0.5, depth_range=(0.5, 2.0))
+    assert type(est) is DepthFilter and est.sigma == 0.5 and np.allclose(est.eps, [2.0, 0.5, 0.5])
+    with pytest.raises(ConfigError, match=r"noise_px must be a non-negative number of pixels \(got -1.0\)"):
+        make_estimator("adaptive", np.ones(3), noise_px=-1.0)
+    with pytest.raises(ConfigError, match=r"noise_px must be a positive number of pixels \(got inf\)"):
+        DepthFilter(np.ones(3), float("inf"))
+    with pytest.raises(ConfigError, match="depth_range"):
+        make_estimator("adaptive", np.ones(3), noise_px=0.5, depth_range=(2.0, 1.0))
 
 
 @pytest.mark.parametrize("name", ["paper-sim2", "paper-sim2-moment", "paper-sim2-literal"])

@@ -35,6 +35,7 @@ from .zoom import ZOOM_NAMES, Margins, ZoomRule, make_zoom
 CONTROLLER_NAMES = ("pseudo-inverse", "qp")
 MAX_SUBSTEPS = 10_000  #: torque-plant sub-steps per control step at most
 MAX_GAIN = 1e12  #: the adaptive depth law's γ1, γ2 at most: beyond, I + γ2 dt WᵀW loses its precision (1e308 overflows)
+MAX_NOISE_PX = 1e6  #: [depth] noise_px at most: no camera's pixels are that noisy, and the filter squares it
 
 
 # ---------------------------------------------------------------- experiment-specific value checks
@@ -91,7 +92,10 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[Any, str], Any], Any]]] = {
               # dimensionless: γ1 = gamma1 / z̄₀², γ2 = gamma2 / z̄₀² with z̄₀ the mean initial depth estimate
               "gamma1": (number(non_negative=True, maximum=MAX_GAIN), 5.0),
               "gamma2": (number(non_negative=True, maximum=MAX_GAIN), 5e4),
-              "depth_range": (vector(2, positive=True), None)},  # m; by default [z̄₀/20, 5 z̄₀]
+              "depth_range": (vector(2, positive=True), None),  # m; by default [z̄₀/20, 5 z̄₀]
+              # the pixel noise σ the adaptive estimator assumes (px per coordinate; by default [sensing]
+              # pixel_noise_px): with σ > 0 it is a Kalman filter on ε (depth.DepthFilter), with 0 the γ1/γ2 law
+              "noise_px": (number(non_negative=True, maximum=MAX_NOISE_PX), None)},
     "zoom": {"policy": (choice(ZOOM_NAMES), "rule"), "delta_min": (number(), 40.0),
              "delta_max": (number(), 100.0), "rho_out": (number(non_negative=True), 0.5),
              "rho_in": (number(non_negative=True), 0.1), "rho_unseen": (number(non_negative=True), 5.0),
@@ -383,7 +387,8 @@ def load_experiment(name_or_path: str, controller: str | None = None,
             f"three-point space this makes the translational columns of Ĵ vanish and the servo never moves. "
             f"Give per-point estimates (e.g. initial = \"start\" or a list)")
     est_options = ({"gamma1": depth["gamma1"], "gamma2": depth["gamma2"],
-                    "depth_range": None if depth["depth_range"] is None else tuple(depth["depth_range"])}
+                    "depth_range": None if depth["depth_range"] is None else tuple(depth["depth_range"]),
+                    "noise_px": cfg["sensing"]["pixel_noise_px"] if depth["noise_px"] is None else depth["noise_px"]}
                    if depth["estimator"] == "adaptive" else {})
     try:  # validate the options now, not mid-run
         make_estimator(depth["estimator"], eps0, **est_options)

@@ -150,7 +150,7 @@ class Perception:
         lin = view.lin
         s_tilde = view.space.error(lin.s, view.s_star)
         if self.last is None or self.last[1].key != view.key:  # a new subset: no feature change to read
-            self.estimator.update(DepthObservation(s_tilde, frame.eps_true))
+            self.estimator.update(DepthObservation(s_tilde, frame.eps_true, ds_dp=lin.ds_dp))
             return
         before, view_before = self.last
         lin_before = view_before.lin
@@ -164,4 +164,4 @@ class Perception:
             W = W_all
         self.estimator.update(DepthObservation(
             s_tilde, frame.eps_true, view.space.error(lin.s, lin_before.s) / dt, W,
-            lin_before.J_R @ v[3:] + lin_before.s_f * f_rate, dt))
+            lin_before.J_R @ v[3:] + lin_before.s_f * f_rate, dt, lin.ds_dp))
