@@ -143,3 +143,12 @@ def test_bad_affine_keys_are_one_message_naming_key_and_file(features, message):
 def test_a_negative_rho_home_is_refused():
     with pytest.raises(ConfigError, match="zoom.rho_home must be non-negative"):
         load_experiment("paper-sim2", overrides={"zoom": {"rho_home": -1.0}})
+
+
+def test_paper_sim2_noise_is_within_twice_pixel_ibvs_at_a_common_zoom():
+    """The shipped pair, seed 1, with the adaptive depth filter: measured 0.214 mm against 0.161 mm."""
+    noisy = summarize(simulate(load_experiment("paper-sim2-noise").scenario))
+    pixel = summarize(simulate(load_experiment("paper-sim2-noise-pixel").scenario))
+    assert noisy["outcome"] == pixel["outcome"] == "not-settled"  # 0.5 px allows no 0.1 mm at 2 m
+    assert noisy["final"]["f_mm"] == pytest.approx(12.0, abs=0.01)  # the zoom returned to the desired image's f
+    assert noisy["steady"]["translation_mm"] <= 2.0 * pixel["steady"]["translation_mm"]
