@@ -41,7 +41,9 @@ FACTORS: dict[str, dict[Any, dict[str, dict[str, Any]]]] = {
              "qp-resolution": {"zoom": {"policy": "rule"}, "controller": {"zoom_reference": "resolution"}}},
     "visibility": {True: {"controller": {"visibility": True}}, False: {"controller": {"visibility": False}}},
     "joint_limits": {True: {"controller": {"joint_limits": True}}, False: {"controller": {"joint_limits": False}}},
-    "depth": {name: {"depth": {"estimator": name}} for name in ("fixed", "adaptive", "true")},
+    "depth": {**{name: {"depth": {"estimator": name}} for name in ("fixed", "adaptive", "true")},
+              # the γ1/γ2 law under noise too (adaptive is the depth filter there)
+              "adaptive-law": {"depth": {"estimator": "adaptive", "noise_px": 0.0}}},
     "space": {**{name: {"features": {"space": name}} for name in ("three-point", "three-point-angle", "moment", "pixel")},
               "moment-angle": {"features": {"space": "moment", "moment_angle": True}},
               "moment-angle-affine": {"features": {"space": "moment", "moment_angle": True, "affine": True}}},
