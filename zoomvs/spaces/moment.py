@@ -30,7 +30,7 @@ an angle of the image's own shape, arg Σ |z_i|² z_i, 8× more sensitive to the
 v_z than to ω_z) lets pseudo-inverse steps translate far to change φ and lose the target from half turns
 away from the goal position; q̂ + φ converges from them.
 
-The affine frame (``affine_weight``; the "moment-affine" spaces, issue 12). q is blind to every affine map
+The affine frame (``affine_weight``, with the angle: the "moment-angle-affine" space). q is blind to every affine map
 of the image, and in front of a nearly planar target lateral and optical-axis translations are nearly
 affine: they are seen only through the target's relief, so pixel noise becomes a pose error 200× that of
 pixel IBVS. T itself is that affine frame (T = K T_m: T_m's top rows are the points' centroid and the
@@ -164,17 +164,14 @@ class MomentSpace(FeatureSpace):
     def features(self, p: np.ndarray, K: np.ndarray | None = None) -> np.ndarray:
         T, T_inv = reversed_cholesky(p.T @ p / len(p))
         q = p @ T_inv[:2].T
-        if not self.with_angle and self.affine_weight is None:
+        if not self.with_angle:
             return q.ravel()
-        parts = [q.ravel()]
-        if self.with_angle:
-            phi = self._angle(q)[0]
-            c, s = math.cos(phi), math.sin(phi)
-            parts = [q.dot(((c, -s), (s, c))).ravel()]  # q̂_i = R(−φ) q_i
+        phi = self._angle(q)[0]
+        c, s = math.cos(phi), math.sin(phi)
+        parts = [q.dot(((c, -s), (s, c))).ravel()]  # q̂_i = R(−φ) q_i
         if self.affine_weight is not None:
             parts.append(self.affine_weight * self._affine(T, K)[_AFFINE_ENTRIES])
-        if self.with_angle:
-            parts.append([self.angle_weight * phi])
+        parts.append([self.angle_weight * phi])
         return np.concatenate(parts)
 
     def zoom_derivative(self, s: np.ndarray, f: float) -> np.ndarray | None:
@@ -206,8 +203,8 @@ class MomentSpace(FeatureSpace):
         return self.affine_weight is not None and self._gate(s_tilde) > 0.5
 
     def _affine_rows(self, m: int) -> slice:
-        end = m - 1 if self.with_angle else m
-        return slice(end - len(_AFFINE_ENTRIES[0]), end)
+        """The affine frame's five rows of s (m features), just before φ."""
+        return slice(m - 6, m - 1)
 
     def sensitivity(self, p: np.ndarray, K: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         n = len(p)
@@ -227,9 +224,7 @@ class MomentSpace(FeatureSpace):
             D_affine = np.einsum("ra,jcab->rbjc", -self.affine_weight * T_m[:, :2], neg_X)[_AFFINE_ENTRIES].reshape(5, 2 * n)
             s_affine = self.affine_weight * T_m[_AFFINE_ENTRIES]
         if not self.with_angle:
-            if self.affine_weight is None:
-                return q[:, :2].ravel(), D
-            return np.concatenate((q[:, :2].ravel(), s_affine)), np.vstack((D, D_affine))
+            return q[:, :2].ravel(), D
         phi, A, B = self._angle(q)
         scale = 1.0 / (A * A + B * B)
         r = self.reference
