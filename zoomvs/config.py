@@ -348,6 +348,7 @@ def load_experiment(name_or_path: str, controller: str | None = None,
     f_goal = camera.check_focal_length(cfg["goal"]["f_mm"] * 1e-3, f"{path}: goal.f_mm")
     points, X_start, X_goal, make_plant = _plant(cfg, camera, f_rate_max, robot, f_start, path)
 
+    camera_model = _camera_model(cfg["calibration"], camera, path)  #: K̂(f), None if it is the camera's
     feat = cfg["features"]
     options = {"max_condition": feat["max_condition"], "angle_weight": feat["angle_weight"] or 1.0} \
         if feat["space"].startswith("three-point") else {}
@@ -373,9 +374,8 @@ def load_experiment(name_or_path: str, controller: str | None = None,
     if feat["moment_angle"]:  # the angle is measured against the desired image (p is the desired image's here)
         options = {} if feat["angle_weight"] is None else {"angle_weight": feat["angle_weight"]}
         if feat["affine"]:
-            model = _camera_model(cfg["calibration"], camera, path) or camera
             options["affine_weight"] = feat["affine_scale"] * affine_weight(
-                p, model.intrinsics(cfg["calibration"]["f_scale"] * f_goal))
+                p, (camera_model or camera).intrinsics(cfg["calibration"]["f_scale"] * f_goal))
             options["affine_gate"] = feat["affine_gate"]
         space = make_space("moment", with_angle=True, reference=p, **options)
 
@@ -417,7 +417,7 @@ def load_experiment(name_or_path: str, controller: str | None = None,
         tolerances=Tolerances(run["tol_features"], run["tol_translation"], run["tol_rotation"], run["stall_window"],
                               run["steady_window"], run["stop_fraction"]),
         description=cfg[""]["description"], settings=cfg, robot=robot, estimator=depth["estimator"],
-        sensing=_sensing(cfg, run["dt"], path), camera_model=_camera_model(cfg["calibration"], camera, path),
+        sensing=_sensing(cfg, run["dt"], path), camera_model=camera_model,
         f_rate_max=f_rate_max)
     try:
         scenario.steps

@@ -169,9 +169,14 @@ class Scenario:
     def desired_image(self) -> np.ndarray:
         return self.camera.project(points_in_frame(self.X_goal, self.points_W), self.f_goal)
 
+    @property
+    def f_goal_reading(self) -> float:
+        """f̂* = c_f f*: the zoom encoder's reading of the desired image's focal length."""
+        return self.sensing.f_scale * self.f_goal
+
     def desired_intrinsics(self) -> np.ndarray:
         """K̂(f̂*): the controller's camera model at the encoder's reading of the desired image's f."""
-        return (self.camera_model or self.camera).intrinsics(self.sensing.f_scale * self.f_goal)
+        return (self.camera_model or self.camera).intrinsics(self.f_goal_reading)
 
 
 @dataclass
@@ -259,7 +264,7 @@ def step_input(sc: Scenario, plant, obs: Observation, s_tilde: np.ndarray, eps_h
     J_p = obs.lin.pixel_jacobian(eps_hat if obs.points is None else eps_hat[obs.points])
     delta = sc.camera.border_distance(obs.p) if obs.points is None else UNSEEN
     J_s, s_f = obs.lin.ds_dp @ J_p, obs.lin.s_f
-    f_home = sc.sensing.f_scale * sc.f_goal if obs.space.needs_desired_zoom(s_tilde) else None
+    f_home = sc.f_goal_reading if obs.space.needs_desired_zoom(s_tilde) else None
     weights = obs.space.task_weights(s_tilde)
     if weights is not None:  # the task's metric G: the controllers track G ṡ = −λ G s̃
         s_tilde, J_s, s_f = weights * s_tilde, weights[:, None] * J_s, weights * s_f

@@ -219,10 +219,6 @@ class MomentSpace(FeatureSpace):
         diagonal = np.arange(n)
         D[diagonal, :, :, diagonal] += t[:2].T
         D = D.transpose(3, 2, 0, 1).reshape(2 * n, 2 * n)
-        if self.affine_weight is not None:  # dT_m = T_m X over the directions (j, c): (5, 2n)
-            T_m = self._affine(T, K)
-            D_affine = np.einsum("ra,jcab->rbjc", -self.affine_weight * T_m[:, :2], neg_X)[_AFFINE_ENTRIES].reshape(5, 2 * n)
-            s_affine = self.affine_weight * T_m[_AFFINE_ENTRIES]
         if not self.with_angle:
             return q[:, :2].ravel(), D
         phi, A, B = self._angle(q)
@@ -242,7 +238,9 @@ class MomentSpace(FeatureSpace):
         D_out[-1] = self.angle_weight * D_phi
         if self.affine_weight is None:
             return np.append(q_hat.ravel(), self.angle_weight * phi), D_out
-        return (np.concatenate((q_hat.ravel(), s_affine, [self.angle_weight * phi])),
+        T_m = self._affine(T, K)  # dT_m = T_m X over the directions (j, c): (5, 2n)
+        D_affine = np.einsum("ra,jcab->rbjc", -self.affine_weight * T_m[:, :2], neg_X)[_AFFINE_ENTRIES].reshape(5, 2 * n)
+        return (np.concatenate((q_hat.ravel(), self.affine_weight * T_m[_AFFINE_ENTRIES], [self.angle_weight * phi])),
                 np.vstack((D_out[:-1], D_affine, D_out[-1:])))
 
     def error(self, s: np.ndarray, s_star: np.ndarray) -> np.ndarray:
