@@ -1,9 +1,10 @@
 import numpy as np
 import pytest
 
-from zoomvs.camera import ZoomCamera, normalized, pixel_jacobians, zoom_jacobian
+from zoomvs.camera import ZoomCamera, pixel_jacobians
 from zoomvs.errors import ConfigError, GeometryError
 from zoomvs.geometry import integrate_body_twist, points_in_frame
+from zoomvs.spaces import PixelSpace, linearize
 
 from conftest import PAPER_POINTS, start_pose
 
@@ -24,7 +25,7 @@ def test_pixel_jacobian_matches_finite_differences(skewed_camera):
     P_C = points_in_frame(X, PAPER_POINTS)
     p = cam.project(P_C, f)
     K = cam.intrinsics(f)
-    J = pixel_jacobians(*normalized(p, K), K, 1.0 / P_C[:, 2])
+    J = pixel_jacobians(p, K, 1.0 / P_C[:, 2]).reshape(-1, 2, 6)
     h = 1e-6
     for k in range(6):
         xi = np.zeros(6)
@@ -35,19 +36,31 @@ def test_pixel_jacobian_matches_finite_differences(skewed_camera):
         assert np.allclose(J[:, :, k], numeric, rtol=1e-6, atol=1e-5), f"twist component {k}"
 
 
+def test_pixel_jacobians_equal_k_times_l_as_spec_writes_it(skewed_camera):
+    """The kernel against SPEC §2 in plain numpy: J_i = K L(m_i, ε_i), L homogeneous 3×6, m_i = K⁻¹ p_i."""
+    rng = np.random.default_rng(3)
+    for cam, f in ((skewed_camera, 0.014), (ZoomCamera(), 0.02)):
+        K = cam.intrinsics(f)
+        P_C = np.column_stack((rng.uniform(-0.5, 0.5, (9, 2)), rng.uniform(0.5, 3.0, 9)))
+        p, eps = cam.project(P_C, f), 1.0 / P_C[:, 2]
+        J = pixel_jacobians(p, K, eps)
+        for i, ((x, y, _), e) in enumerate(zip(np.linalg.solve(K, p.T).T, eps)):
+            L = np.array([[-e, 0, e * x, x * y, -(1 + x * x), y], [0, -e, e * y, 1 + y * y, -x * y, -x], [0] * 6])
+            assert np.allclose(J[2 * i:2 * i + 2], (K @ L)[:2], rtol=1e-12, atol=1e-12 * np.abs(K).max())
+
+
 def test_zoom_jacobian_matches_finite_differences(skewed_camera):
-    cam, f = skewed_camera, 0.02
-    P_C = points_in_frame(start_pose(), PAPER_POINTS)
-    p = cam.project(P_C, f)
-    K = cam.intrinsics(f)
-    h = 1e-8
-    numeric = (cam.project(P_C, f + h) - cam.project(P_C, f - h))[:, :2] / (2 * h)
-    assert np.allclose(zoom_jacobian(*normalized(p, K), cam.intrinsics_rate()), numeric, rtol=1e-6)
-    # θ = 90°: ∂p/∂f = (p − c) / f
-    cam90 = ZoomCamera()
-    p90 = cam90.project(P_C, f)
-    analytic = zoom_jacobian(*normalized(p90, cam90.intrinsics(f)), cam90.intrinsics_rate())
-    assert np.allclose(analytic, (p90[:, :2] - [cam90.u0, cam90.v0]) / f)
+    """∂p/∂f = (∂K/∂f) m (SPEC §2), which the linearization reads as d / f, d = p − c."""
+    for cam, f in ((skewed_camera, 0.02), (ZoomCamera(), 0.02)):
+        P_C = points_in_frame(start_pose(), PAPER_POINTS)
+        p = cam.project(P_C, f)
+        K = cam.intrinsics(f)
+        h = 1e-8
+        numeric = (cam.project(P_C, f + h) - cam.project(P_C, f - h))[:, :2] / (2 * h)
+        spec = (P_C / P_C[:, 2:]).dot(cam.intrinsics_rate().T)[:, :2]
+        d = linearize(PixelSpace(), p, K, f).d.reshape(-1, 2)
+        assert np.allclose(d / f, numeric, rtol=1e-6)
+        assert np.allclose(d / f, spec, rtol=1e-12)
 
 
 def test_static_points_move_as_minus_v_minus_omega_cross_p():

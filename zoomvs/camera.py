@@ -6,9 +6,11 @@ inverse depth ε = 1/Z, pixel point p = K m. Twists v_c = (v, ω) are expressed 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from .errors import ConfigError, GeometryError
 
@@ -40,9 +42,6 @@ class ZoomCamera:
         lo, hi = self.f_range
         if not 0 < lo < hi:
             raise ConfigError(f"camera: the lens range f_range_mm must satisfy 0 < min < max (got [{lo * 1e3:g}, {hi * 1e3:g}] mm)")
-        object.__setattr__(self, "_tan_theta", float(np.tan(self.theta)))
-        object.__setattr__(self, "_sin_theta", float(np.sin(self.theta)))
-        object.__setattr__(self, "_K", {})  # K(f) by f, for the few focal lengths in use at a time
 
     def check_focal_length(self, f: float, what: str = "f") -> float:
         """Return ``f`` if it lies in the lens range, else raise :class:`ConfigError`."""
@@ -52,26 +51,15 @@ class ZoomCamera:
         return f
 
     def intrinsics(self, f: float) -> np.ndarray:
-        """K(f), 3×3 upper triangular, read-only: one array per focal length is kept (the zoom holds f
-        most of the time, and the desired image has its own f)."""
-        K = self._K.get(f)
-        if K is None:
-            fku = f * self.ku
-            K = np.array(((fku, -fku / self._tan_theta, self.u0), (0.0, f * self.kv / self._sin_theta, self.v0),
-                          (0.0, 0.0, 1.0)))
-            K.flags.writeable = False
-            if len(self._K) >= 16:
-                self._K.clear()
-            self._K[f] = K
-        return K
+        """K(f), 3×3 upper triangular (eq. 3)."""
+        fku = f * self.ku
+        return np.array(((fku, -fku / math.tan(self.theta), self.u0), (0.0, f * self.kv / math.sin(self.theta), self.v0),
+                         (0.0, 0.0, 1.0)))
 
     def intrinsics_rate(self) -> np.ndarray:
         """∂K/∂f (independent of f)."""
-        return np.array([
-            [self.ku, -self.ku / np.tan(self.theta), 0.0],
-            [0.0, self.kv / np.sin(self.theta), 0.0],
-            [0.0, 0.0, 0.0],
-        ])
+        return np.array(((self.ku, -self.ku / math.tan(self.theta), 0.0), (0.0, self.kv / math.sin(self.theta), 0.0),
+                         (0.0, 0.0, 0.0)))
 
     def project(self, points_C: np.ndarray, f: float, K: np.ndarray | None = None) -> np.ndarray:
         """Homogeneous pixel points p = K P_C / Z (n×3), K = K(f) unless given; raises if a point is not
@@ -94,30 +82,27 @@ class ZoomCamera:
         return float(min(min(u), min(v), self.width - max(u), self.height - max(v)))
 
 
-def normalized(p: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(x, y) of m = K⁻¹ p for pixel points p (n×3), K upper triangular."""
-    y = (p[:, 1] - K[1, 2]) / K[1, 1]
-    return (p[:, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0], y
-
-
-def interaction_matrix(x: np.ndarray, y: np.ndarray, eps: np.ndarray) -> np.ndarray:
-    """L(m, ε) of each normalized point m = (x, y, 1), stacked n×2×6 (the zero third row is dropped).
+@njit(cache=True)
+def interaction_matrix(x: float, y: float, eps: float) -> np.ndarray:
+    """L(m, ε) of the normalized point m = (x, y, 1) at inverse depth ε, its two rows (the third is zero):
 
     L = [[−ε, 0, ε x, x y, −(1+x²), y], [0, −ε, ε y, 1+y², −x y, −x]].
     """
-    xy, zero = x * y, 0.0 * x
-    return np.array((
-        (-eps, zero, eps * x, xy, -1.0 - x * x, y),
-        (zero, -eps, eps * y, 1.0 + y * y, -xy, -x),
-    )).transpose(2, 0, 1)
+    return np.array(((-eps, 0.0, eps * x, x * y, -(1.0 + x * x), y),
+                     (0.0, -eps, eps * y, 1.0 + y * y, -x * y, -x)))
 
 
-def pixel_jacobians(x: np.ndarray, y: np.ndarray, K: np.ndarray, eps: np.ndarray) -> np.ndarray:
-    """J_i = K · L(m_i, ε_i) at normalized points (x, y), stacked n×2×6: ṗ_i = J_i v_c."""
-    L = interaction_matrix(x, y, eps)
-    return np.array((K[0, 0] * L[:, 0] + K[0, 1] * L[:, 1], K[1, 1] * L[:, 1])).transpose(1, 0, 2)
-
-
-def zoom_jacobian(x: np.ndarray, y: np.ndarray, dK_df: np.ndarray) -> np.ndarray:
-    """∂p_i/∂f = (∂K/∂f) m_i at normalized points (x, y), stacked n×2."""
-    return np.array((dK_df[0, 0] * x + dK_df[0, 1] * y, dK_df[1, 1] * y)).T
+@njit(cache=True)
+def pixel_jacobians(p: np.ndarray, K: np.ndarray, eps: np.ndarray) -> np.ndarray:
+    """J_i = K L(m_i, ε_i) of the pixel points p (n×3) with m_i = K⁻¹ p_i, stacked 2n×6 (rows 2i, 2i + 1:
+    point i): ṗ_i = J_i v_c. L's third row is zero, so J_i = A L(m_i, ε_i) with A = K[:2, :2]."""
+    n = p.shape[0]
+    J = np.empty((2 * n, 6))
+    for i in range(n):
+        y = (p[i, 1] - K[1, 2]) / K[1, 1]  # m_i = K⁻¹ p_i, K upper triangular
+        x = (p[i, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
+        L = interaction_matrix(x, y, eps[i])
+        for r in range(2):
+            for c in range(6):
+                J[2 * i + r, c] = K[r, 0] * L[0, c] + K[r, 1] * L[1, c]
+    return J

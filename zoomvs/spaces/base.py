@@ -2,7 +2,8 @@
 
 A space maps the pixel points p (n×3, homogeneous) to a feature vector s and gives its sensitivity
 D = ∂s/∂p as an m×2n matrix (column 2j + c is ∂s/∂p_j[c], c ∈ {u, v}). Everything else follows once,
-here, for every space: with ṗ_i = J_i v_c + (∂p_i/∂f) ḟ,
+here, for every space: with ṗ_i = J_i v_c + (∂p_i/∂f) ḟ and J_i = K L(m_i, ε_i) (SPEC §2,
+:func:`~zoomvs.camera.pixel_jacobians`),
 
     ṡ = D ṗ = W(v) ε + J_R ω + s_f ḟ,
 
@@ -16,10 +17,10 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 
+from ..camera import pixel_jacobians
 
 
 class FeatureSpace(ABC):
@@ -78,26 +79,21 @@ class Linearization:
 
     s: np.ndarray  #: features (m,)
     ds_dp: np.ndarray  #: D = ∂s/∂p (m, 2n)
-    J_1: np.ndarray  #: (2n, 6): the pixel Jacobian at unit inverse depths, [T | KL_R]
+    J_1: np.ndarray  #: (2n, 6): the pixel Jacobians at unit inverse depths, rows 2i, 2i + 1 = K L(m_i, 1)
     d: np.ndarray  #: (2n,) p − c = ∂p/∂ln f
-    J_R: np.ndarray  #: rotational part D · KL_R (m, 3)
+    J_R: np.ndarray  #: rotational part D · K L_R (m, 3)
     s_f: np.ndarray  #: ∂s/∂f = D d / f (m,)
+    p: np.ndarray  #: the pixel points (n, 3)
+    K: np.ndarray  #: the intrinsics K(f) they are read with
 
     @property
     def T(self) -> np.ndarray:
         """(2n, 3): rows 2i, 2i+1 are K L_t(m_i) at unit inverse depth, [−A | d_i]."""
         return self.J_1[:, :3]
 
-    @property
-    def KL_R(self) -> np.ndarray:
-        """(2n, 3): rows 2i, 2i+1 are K L_R(m_i)."""
-        return self.J_1[:, 3:]
-
     def pixel_jacobian(self, eps: np.ndarray) -> np.ndarray:
         """Stacked pixel Jacobians J_i = K L(m_i, ε_i) (2n×6): ṗ = J_p v_c (+ zoom)."""
-        J_p = self.J_1.copy()
-        J_p.reshape(len(eps), 2, 6)[:, :, :3] *= eps[:, None, None]
-        return J_p
+        return pixel_jacobians(self.p, self.K, eps)
 
     def jacobian(self, eps: np.ndarray) -> np.ndarray:
         """Ĵ(ε) = D J_p(ε) (m×6), twist order (v, ω)."""
@@ -109,52 +105,14 @@ class Linearization:
         return x[:, 0::2] + x[:, 1::2]
 
 
-def _rotation_rows() -> np.ndarray:
-    """M (6×9) with L_R(m) = [[xy, −1 − x², y], [1 + y², −xy, −x]] = M (g ⊗ g), g = (1, x, y), rows ordered
-    (u, v) × (ω_x, ω_y, ω_z). Every entry combines at most two products with coefficients ±1, so the matrix
-    product rounds exactly as the elementwise formulas do."""
-    M = np.zeros((2, 3, 3, 3))
-    one, x, y = range(3)
-    M[0, 0, x, y] = M[0, 2, one, y] = M[1, 0, one, one] = M[1, 0, y, y] = 1.0
-    M[0, 1, one, one] = M[0, 1, x, x] = M[1, 1, x, y] = M[1, 2, one, x] = -1.0
-    return M.reshape(6, 9)
-
-
-_ROTATION_ROWS = _rotation_rows()
-
-
-@lru_cache(maxsize=8)
-def _unit_rows(a00: float, a01: float, a11: float, u0: float, v0: float, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """For A = [[a00, a01], [0, a11]] and c = (u0, v0): [T | KL_R] (n, 2, 6) with only T's constant −A set,
-    and c; read-only (they change only with f)."""
-    rows = np.zeros((n, 2, 6))
-    rows[:, 0, :2] = -a00, -a01
-    rows[:, 1, 1] = -a11
-    center = np.array((u0, v0))
-    rows.flags.writeable = center.flags.writeable = False
-    return rows, center
-
-
 def linearize(space: FeatureSpace, p: np.ndarray, K: np.ndarray, f: float) -> Linearization:
     """Evaluate s and its model at pixel points p seen with intrinsics K = K(f) (zoom encoder). A space
     that reads K̂(f) adds its own ∂s/∂f at fixed p to s_f."""
     s, D = space.sensitivity(p, K)
-    n = len(p)
-    (a00, a01, u0), (_, a11, v0) = K[:2].tolist()
-    rows, center = _unit_rows(a00, a01, a11, u0, v0, n)
-    J_1 = rows.copy()
-    d = np.subtract(p[:, :2], center, out=J_1[:, :, 2])
-    g = np.empty((3, n))  # (1, x_i, y_i) with m_i = A⁻¹ d_i
-    g[0] = 1.0
-    y = np.divide(d[:, 1], a11, out=g[2])
-    np.subtract(d[:, 0], a01 * y, out=g[1])
-    g[1] /= a00
-    L_R = _ROTATION_ROWS.dot((g[:, None, :] * g[None, :, :]).reshape(9, n)).reshape(2, 3 * n)  # (u, v), (ω, i)
-    J_1[:, :, 3:] = K[:2, :2].dot(L_R).reshape(2, 3, n).transpose(2, 0, 1)  # K L_R(m_i) = A L_R(m_i)
-    J_1 = J_1.reshape(2 * n, 6)
-    d = J_1[:, 2]
+    J_1 = pixel_jacobians(p, K, np.ones(len(p)))
+    d = (p[:, :2] - K[:2, 2]).ravel()
     s_f = D.dot(d) / f
     explicit = space.zoom_derivative(s, f)
     if explicit is not None:
         s_f += explicit
-    return Linearization(s=s, ds_dp=D, J_1=J_1, d=d, J_R=D.dot(J_1[:, 3:]), s_f=s_f)
+    return Linearization(s=s, ds_dp=D, J_1=J_1, d=d, J_R=D.dot(J_1[:, 3:]), s_f=s_f, p=p, K=K)
