@@ -6,32 +6,38 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
+from numba import njit
 
 from ..errors import ConfigError
 from .base import StepInput
 from .layout import Layout
 
-_SIDE_SIGNS = np.array(((1.0,), (-1.0,)))  #: h = ±(u, v) + const: + on the near sides (u − δ), − on the far ones
-_ROW_SIGNS = -_SIDE_SIGNS[:, :, None]  #: the rows' −ḣ = ∓ṗ, (side, coordinate, x)
 
-
-def _affine_margins(p: np.ndarray, signs: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """signs ⊙ (u, v) + offsets for every point and side, flattened (point, side, coordinate)."""
-    h = p[:, None, :2] * signs
-    h += offsets
-    return h.reshape(-1)
-
-
-@lru_cache(maxsize=8)
-def _rows_template(n: int, nx: int) -> np.ndarray:
-    """(n, 2, 2, nx) zeros with the σ column at −1 (every visibility row is relaxed by σ); read-only."""
-    G = np.zeros((n, 2, 2, nx))
-    G[..., -1] = -1.0
-    G.flags.writeable = False
-    return G
+@njit(cache=True)
+def _visibility_rows(J_p: np.ndarray, J_cam: np.ndarray, dp_dlnf: np.ndarray, p: np.ndarray, delta: float,
+                     width: float, height: float, alpha: float, nx: int) -> tuple[np.ndarray, np.ndarray]:
+    """(G, h) of the rows −ḣ − σ ≤ α h over x = [q̇, ζ, σ], rows ordered (point i, near/far side, c ∈ {u, v}):
+    near h = p_ic − δ (ḣ = ṗ_ic), far h = size_c − δ − p_ic (ḣ = −ṗ_ic), size = (W, H), with
+    ṗ_ic = (J_p J_cam)_(2i+c) q̇ + (∂p_ic/∂ln f) ζ."""
+    n, nv = p.shape[0], J_cam.shape[1]
+    G = np.zeros((4 * n, nx))
+    h = np.empty(4 * n)
+    size = (width, height)
+    for i in range(n):
+        for c in range(2):
+            near, far = 4 * i + c, 4 * i + 2 + c
+            for j in range(nv):
+                p_dot = 0.0
+                for k in range(6):
+                    p_dot += J_p[2 * i + c, k] * J_cam[k, j]
+                G[near, j], G[far, j] = -p_dot, p_dot
+            G[near, nv], G[far, nv] = -dp_dlnf[2 * i + c], dp_dlnf[2 * i + c]
+            G[near, nv + 1] = G[far, nv + 1] = -1.0
+            h[near] = alpha * (p[i, c] - delta)
+            h[far] = alpha * (size[c] - delta - p[i, c])
+    return G, h
 
 
 @dataclass(frozen=True)
@@ -52,20 +58,13 @@ class VisibilityBarrier:
     def __post_init__(self) -> None:
         if not self.alpha > 0:
             raise ConfigError(f"qp: visibility_alpha must be positive (got {self.alpha})")
-        d = self.delta_min + self.buffer
-        offsets = np.array(((-d, -d), (self.width - d, self.height - d)))
-        object.__setattr__(self, "_alpha_signs", self.alpha * _SIDE_SIGNS)
-        object.__setattr__(self, "_alpha_offsets", self.alpha * offsets)
 
     stages = (1,)  #: the slack cost: hard rows come before every task
 
     def rows(self, inp: StepInput, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
-        n = len(inp.p)
-        G = _rows_template(n, lay.nx).copy()  # (point, near/far side, u/v, x), σ column −1
-        # −ḣ = ∓ṗ with ṗ = (u̇_i, v̇_i) as functions of x: −ṗ on the near sides, +ṗ on the far ones
-        np.multiply(inp.J_p.dot(inp.J_cam).reshape(n, 1, 2, lay.nv), _ROW_SIGNS, out=G[..., lay.qdot])
-        np.multiply(inp.dp_dlnf.reshape(n, 1, 2, 1), _ROW_SIGNS, out=G[..., lay.zeta:lay.zeta + 1])
-        return G.reshape(4 * n, lay.nx), _affine_margins(inp.p, self._alpha_signs, self._alpha_offsets)
+        """(G, h), G x ≤ h: four rows per point (:func:`_visibility_rows`)."""
+        return _visibility_rows(inp.J_p, inp.J_cam, inp.dp_dlnf, inp.p, self.delta_min + self.buffer, self.width,
+                                self.height, self.alpha, lay.nx)
 
     def constrain(self, box: np.ndarray, inp: StepInput, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
         box[1, lay.sigma] = np.inf  # 0 ≤ σ

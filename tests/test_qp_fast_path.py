@@ -2,8 +2,8 @@
 closed-form one-variable solve against qpsolvers (to 1e-9), the residual check and the stage-2 problem
 against their plain formulas (to 1e-12), the decoupled stage 2's kernels against LAPACK and the SVD (to
 1e-12) and its answer against the SVD's null space and qpsolvers (to 1e-9) on random and controller
-problems, with every certificate's fallback, the tasks' kernels against their numpy and LAPACK forms (to
-1e-12), and the controller's step against its all-qpsolvers form."""
+problems, with every certificate's fallback, the tasks' and the visibility rows' kernels against their numpy
+and LAPACK forms (to 1e-12), and the controller's step against its all-qpsolvers form."""
 
 import dataclasses
 import operator
@@ -15,6 +15,7 @@ from scipy.linalg import lapack
 import zoomvs.control.solver as solver_module
 from zoomvs.config import load_experiment
 from zoomvs.control import QPError, QPProblem, solve
+from zoomvs.control.constraints import _visibility_rows
 from zoomvs.control.qp import _MARGIN, _RANK_TOLERANCE, _decoupled_stage, _householder, _last_column, _ratio_bound
 from zoomvs.control.tasks import _normal_equations, _null_space_damping
 from zoomvs.simulation import observe, simulate, step_input
@@ -384,3 +385,36 @@ def test_the_decoupled_stage_two_is_the_plain_step_on_a_replayed_run(name):
         problem, x_plain = controller.solve(inp, plain=True)[:2]
         x = controller.decoupled_stage(problem, solve(problem, controller.solvers)[0], inp)
         assert x is not None and _agree(x, x_plain)
+
+
+def _plain_visibility_rows(J_p, J_cam, dp_dlnf, p, delta, width, height, alpha, nx):
+    """The rows −ḣ − σ ≤ α h in numpy: ṗ over x = [q̇, ζ, σ] per point, −ṗ on the near sides (h = p − δ) and
+    +ṗ on the far ones (h = (W, H) − δ − p), rows (point, side, coordinate), σ's column −1."""
+    n, nv = len(p), J_cam.shape[1]
+    p_dot = np.zeros((n, 2, nx))
+    p_dot[..., :nv] = (J_p @ J_cam).reshape(n, 2, nv)
+    p_dot[..., nv] = dp_dlnf.reshape(n, 2)
+    G = np.stack((-p_dot, p_dot), axis=1)
+    G[..., nv + 1] = -1.0
+    h = alpha * np.stack((p[:, :2] - delta, np.array((width, height)) - delta - p[:, :2]), axis=1)
+    return G.reshape(4 * n, nx), h.reshape(-1)
+
+
+def test_the_visibility_rows_kernel_is_the_plain_form():
+    """On random inputs and on the controller's (to 1e-12 of the rows' scale)."""
+    rng = np.random.default_rng(31)
+    cases = []
+    for _ in range(100):
+        n, nv = int(rng.integers(3, 13)), int(rng.integers(6, 8))
+        p = np.column_stack((rng.uniform(-50, 560, (n, 2)), np.ones(n)))
+        cases.append((rng.normal(size=(2 * n, 6)) * 1e3, rng.normal(size=(6, nv)), rng.normal(size=2 * n) * 100, p,
+                      float(rng.uniform(0, 60)), 512.0, 480.0, float(rng.uniform(0.5, 10)), nv + 2))
+    controller, inputs = _inputs("panda-qp-margin", count=10, seed=4)
+    b = controller.visibility
+    for inp in inputs:
+        cases.append((inp.J_p, inp.J_cam, inp.dp_dlnf, inp.p, b.delta_min + b.buffer, b.width, b.height, b.alpha,
+                      controller.layout(inp.J_cam.shape[1]).nx))
+    for args in cases:
+        (G, h), (G_plain, h_plain) = _visibility_rows(*args), _plain_visibility_rows(*args)
+        assert np.allclose(G, G_plain, rtol=0, atol=1e-12 * np.abs(G_plain).max())
+        assert np.allclose(h, h_plain, rtol=0, atol=1e-12 * np.abs(h_plain).max())
