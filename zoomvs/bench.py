@@ -9,11 +9,20 @@ controller (for the QP: assembly and solve separately), and the whole step. A QP
 priorities, each with the fast paths and through qpsolvers only (``plain``: stage 2 through the SVD's
 null space, the reference of the fast paths) — in turn at every step, so that their ratios are measured in
 one process, with the share of steps whose stage 2 decoupled (closed form, :func:`.control.qp._decoupled_stage`).
+
+``zoomvs bench panda --against pink`` and ``zoomvs bench paper --against corke`` (the ``bench`` extra) time
+the whole zoomvs step (:class:`ControlStep`) against an anchor's step in the same process, in interleaved
+rounds in a shuffled order, and print the ratio of the medians (:func:`bench_against`): pink's
+differential IK on the same Panda (:class:`PinkStep`) and Corke's machinevision-toolbox IBVS on the
+paper's scene (:class:`CorkeStep`). Absolute times depend on the machine and its load; the ratios are
+the figures to quote.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import importlib
+import importlib.metadata
 import time
 import warnings
 from pathlib import Path
@@ -24,6 +33,7 @@ import qpsolvers
 from .config import load_experiment
 from .control import QPError, solve
 from .depth import DepthObservation
+from .errors import ZoomvsError
 from .simulation import observe, simulate, step_input
 
 
@@ -42,47 +52,81 @@ def _qp_forms(controller) -> dict:
     return forms
 
 
+class ControlStep:
+    """The control step of ``experiment`` on the recorded states of one of its runs (simulated once here).
+
+    ``step(k)`` sets the plant to the recorded state k (camera pose or joint positions, focal length), then
+    observes (features and Jacobians), updates the depth estimate and runs the controller (for the QP:
+    assembly and solve), as a run's step does; the rates the depth update reads are those of the previous
+    call (none at k = 0). With ``split`` the QP's stage 1 is also built on its own first, to time the
+    assembly apart (the solve builds it again). Returns the clock readings t0…t5 (t0 before the plant,
+    t1 after it, t2 after the features, t3 after the depth update, t4 after the controller's input and,
+    with ``split``, the separate build, t5 after the controller), the controller's input and, for a QP,
+    the problem of its stage 1."""
+
+    def __init__(self, experiment: str):
+        self.sc = sc = load_experiment(experiment).scenario
+        self.log = simulate(sc).log
+        self.space = sc.space
+        self.s_star = self.space.features(sc.desired_image(), sc.desired_intrinsics())
+        self.plant, self.estimator = sc.make_plant(), sc.make_estimator()
+        self.is_qp = sc.controller.name == "qp"
+        self.arm = self.log.q.shape[1] > 0
+        self.prev = None
+
+    def __len__(self) -> int:
+        return len(self.log.t)
+
+    def step(self, k: int, split: bool = False) -> tuple[tuple[float, ...], object, object]:
+        sc, log, space, plant, clock = self.sc, self.log, self.space, self.plant, time.perf_counter
+        if k == 0:
+            self.prev = None
+        prev = self.prev
+        t0 = clock()
+        plant.set_state(log.q[k] if self.arm else log.X_WC[k], float(log.f[k]))
+        t1 = clock()
+        obs = observe(sc, plant, self.s_star)
+        s_tilde = space.error(obs.lin.s, self.s_star)
+        t2 = clock()
+        depth_obs = DepthObservation(s_tilde, obs.eps_true) if prev is None else DepthObservation(
+            s_tilde, obs.eps_true, space.error(obs.lin.s, prev[0]) / sc.dt, prev[1], prev[2], sc.dt)
+        eps = self.estimator.update(depth_obs)
+        t3 = clock()
+        inp = step_input(sc, plant, obs, s_tilde, eps)
+        problem = None
+        if self.is_qp:
+            if split:
+                sc.controller.build(inp)
+            t4 = clock()
+            problem, x = sc.controller.solve(inp)[:2]  # builds stage 1 (again, with split), then solves both stages
+            t5 = clock()
+            cmd = sc.controller.decode(x, inp, problem)
+        else:
+            t4 = t3
+            cmd = sc.controller.command(inp)
+            t5 = clock()
+        twist = inp.J_cam @ cmd.qdot
+        self.prev = (obs.lin.s, obs.lin.regressor(twist[:3]), obs.lin.J_R @ twist[3:] + obs.lin.s_f * cmd.f_rate)
+        return (t0, t1, t2, t3, t4, t5), inp, problem
+
+
 def time_control_step(experiment: str, steps: int = 5000) -> tuple[dict[str, np.ndarray], list, dict[str, np.ndarray], tuple[int, int]]:
     """Replay the recorded states of one run ``steps`` times in total and time each part of the step.
     Returns the samples per part, the QP problems met (for the per-solver comparison), for a QP
     controller the samples of its step in each form (:func:`_qp_forms`; empty otherwise) and, under strict
     priorities, (steps whose stage 2 decoupled, steps sampled) over the same sampled steps as the problems."""
-    sc = load_experiment(experiment).scenario
-    run = simulate(sc)
-    log, space = run.log, sc.space
-    s_star = space.features(sc.desired_image(), sc.desired_intrinsics())
-    plant, estimator = sc.make_plant(), sc.make_estimator()
-    is_qp = sc.controller.name == "qp"
+    replay = ControlStep(experiment)
+    sc, is_qp = replay.sc, replay.is_qp
     names = ["kinematics", "features+jacobians", "depth update"] + (["qp assembly", "qp solve"] if is_qp else ["control law"])
     parts = {name: np.empty(steps) for name in names + ["whole step"]}
     forms = _qp_forms(sc.controller) if is_qp else {}
     labels = list(forms)
     form_samples = {label: np.empty(steps) for label in labels}
-    problems, prev, clock = [], None, time.perf_counter
+    problems, clock = [], time.perf_counter
     decoupled = sampled = 0
-    arm = log.q.shape[1] > 0
     for i in range(steps):
-        k = i % len(log.t)
-        if k == 0:
-            prev = None
-        t0 = clock()
-        plant.set_state(log.q[k] if arm else log.X_WC[k], float(log.f[k]))
-        t1 = clock()
-        obs = observe(sc, plant, s_star)
-        s_tilde = space.error(obs.lin.s, s_star)
-        t2 = clock()
-        depth_obs = DepthObservation(s_tilde, obs.eps_true) if prev is None else DepthObservation(
-            s_tilde, obs.eps_true, space.error(obs.lin.s, prev[0]) / sc.dt, prev[1], prev[2], sc.dt)
-        eps = estimator.update(depth_obs)
-        t3 = clock()
-        inp = step_input(sc, plant, obs, s_tilde, eps)
+        (t0, t1, t2, t3, t4, t5), inp, problem = replay.step(i % len(replay), split=True)
         if is_qp:
-            problem = sc.controller.build(inp)
-            t4 = clock()
-            problem, x = sc.controller.solve(inp)[:2]  # builds stage 1 again, then solves both stages
-            t5 = clock()
-            cmd = sc.controller.decode(x, inp, problem)
-            qdot, f_rate = cmd.qdot, cmd.f_rate
             if i % 10 == 0:
                 problems.append(problem)
                 if sc.controller.priority == "strict":
@@ -94,13 +138,6 @@ def time_control_step(experiment: str, steps: int = 5000) -> tuple[dict[str, np.
                 start = clock()
                 forms[label](inp)
                 form_samples[label][i] = clock() - start
-        else:
-            t4 = t3
-            cmd = sc.controller.command(inp)
-            qdot, f_rate = cmd.qdot, cmd.f_rate
-            t5 = clock()
-        twist = inp.J_cam @ qdot
-        prev = (obs.lin.s, obs.lin.regressor(twist[:3]), obs.lin.J_R @ twist[3:] + obs.lin.s_f * f_rate)
         parts["kinematics"][i] = t1 - t0
         parts["features+jacobians"][i] = t2 - t1 + (t4 - t3 if not is_qp else 0.0)
         parts["depth update"][i] = t3 - t2
@@ -176,6 +213,150 @@ def bench_panda(steps: int = 5000, repeats: int = 0) -> None:
         _print_parts(experiment, parts)
         _print_forms(experiment, forms, decoupled)
         bench_solvers(problems, experiment)
+
+
+#: The anchors of ``zoomvs bench TARGET --against ANCHOR``: (target, experiment, the package, its module)
+ANCHORS = {"pink": ("panda", "panda-qp-lens-limit", "pin-pink", "pink"),
+           "corke": ("paper", "paper-sim2", "machinevision-toolbox-python", "machinevisiontoolbox")}
+
+
+def check_anchor(target: str, anchor: str) -> None:
+    """Raise a ZoomvsError unless ``anchor`` is compared on ``target`` and its package is installed."""
+    if anchor not in ANCHORS:
+        raise ZoomvsError(f"--against takes one of {', '.join(ANCHORS)} (got {anchor!r})")
+    expected, _, package, module = ANCHORS[anchor]
+    if target != expected:
+        raise ZoomvsError(f"--against {anchor} is compared on 'zoomvs bench {expected}', not on 'zoomvs bench {target}'")
+    try:
+        importlib.import_module(module)
+    except ImportError:
+        raise ZoomvsError(f"--against {anchor} needs the package {package}: pip install 'zoomvs[bench]'") from None
+
+
+class PinkStep:
+    """pink's differential IK step on the same Panda (a copy of the model zoomvs's plant uses): a
+    FrameTask on ``panda_hand`` towards the hand's pose at the end of the recorded run,
+    ``solve_ik(configuration, [task], dt, solver="daqp", damping=1e-8)`` with pink's default limits
+    (configuration and velocity), then ``configuration.integrate_inplace``. ``reset()`` returns to the
+    run's start configuration. The Tikhonov damping is raised from pink's default 1e-12: with one 6-D task
+    on the 7-joint arm the Hessian JᵀJ has rank 6, and at 1e-12 daqp fails on some steps (16 of the first
+    600 from this start); at 1e-8, on none."""
+
+    def __init__(self, replay: ControlStep):
+        import pink
+        import pinocchio as pin
+
+        self.pink, self.dt = pink, replay.sc.dt
+        self.model = pin.Model(replay.plant.model)
+        self.q0 = np.array(replay.log.q[0], dtype=float)
+        goal = self.model.createData()
+        pin.framesForwardKinematics(self.model, goal, np.array(replay.log.q[-1], dtype=float))
+        self.task = pink.FrameTask("panda_hand", position_cost=1.0, orientation_cost=1.0)
+        self.task.set_target(pin.SE3(goal.oMf[self.model.getFrameId("panda_hand")]))
+        self.tasks = [self.task]
+        self.label = f"pink {_version('pin-pink')} solve_ik (FrameTask, daqp) + integrate_inplace"
+        self.reset()
+
+    def reset(self) -> None:
+        self.configuration = self.pink.Configuration(self.model, self.model.createData(), self.q0)
+
+    def step(self) -> None:
+        v = self.pink.solve_ik(self.configuration, self.tasks, self.dt, solver="daqp", damping=1e-8)
+        self.configuration.integrate_inplace(v, self.dt)
+
+
+class CorkeStep:
+    """Corke's machinevision-toolbox ``IBVS.step`` (graphics off) on the paper's scene: its points, a
+    CentralCamera with zoomvs's pixel size, principal point, image size and the start focal length, from
+    the start pose to the desired image at the goal pose seen by that camera, exact depths (``depth=None``),
+    gain λ = the run's gain × dt per step. ``reset()`` returns to the start pose (and empties the history
+    that ``step`` appends to)."""
+
+    def __init__(self, replay: ControlStep):
+        from machinevisiontoolbox import IBVS, CentralCamera
+        from spatialmath import SE3
+
+        sc = replay.sc
+        cam = sc.camera
+        camera = CentralCamera(f=sc.f_start, rho=(1.0 / cam.ku, 1.0 / cam.kv), pp=(cam.u0, cam.v0),
+                               imagesize=(int(cam.width), int(cam.height)), pose=SE3(sc.X_start))
+        gain = sc.controller.gain.value  # paper-sim2: a fixed gain
+        self.ibvs = IBVS(camera, P=np.asarray(sc.points_W, dtype=float).T, pose_0=SE3(sc.X_start),
+                         pose_d=SE3(sc.X_goal).inv(), lmbda=gain * sc.dt, eterm=0.0, graphics=False)
+        self.t = 0
+        self.label = (f"machinevision-toolbox {_version('machinevision-toolbox-python')} IBVS.step "
+                      f"({len(sc.points_W)} points, graphics off)")
+        self.reset()
+
+    def reset(self) -> None:
+        self.ibvs.init()
+        self.t = 0
+
+    def step(self) -> None:
+        self.ibvs.step(self.t)
+        self.t += 1
+
+
+def bench_against(target: str, anchor: str, steps: int = 5000, rounds: int = 30, seed: int = 0) -> dict:
+    """The zoomvs control step of the target's experiment against the anchor's step, in one process:
+    ``rounds`` rounds, each a block of about steps/rounds zoomvs steps and a block of as many anchor steps
+    in an order shuffled by a seeded numpy Generator; every step timed. The zoomvs step is the whole
+    :meth:`ControlStep.step` (plant state, features and Jacobians, depth update, the controller's input,
+    assembly and solve: one build), on the run's recorded states in turn; the anchor steps its own
+    servo from the same start, both going back to the start when the replay wraps. Prints and returns
+    the medians, p90s, the ratio of the medians and the 10–90 % range of the per-round ratios."""
+    check_anchor(target, anchor)
+    experiment = ANCHORS[anchor][1]
+    replay = ControlStep(experiment)
+    other = PinkStep(replay) if anchor == "pink" else CorkeStep(replay)
+    block = max(1, -(-steps // rounds))
+    clock, n = time.perf_counter, len(replay)
+    position = {"zoomvs": 0, anchor: 0}  # the step of each in its period of n steps
+
+    def zoomvs_step(k: int) -> float:
+        t = replay.step(k)[0]
+        return t[5] - t[0]
+
+    def anchor_step(k: int) -> float:
+        if k == 0:
+            other.reset()  # untimed
+        start = clock()
+        other.step()
+        return clock() - start
+
+    steppers = {"zoomvs": zoomvs_step, anchor: anchor_step}
+
+    def run(name: str, out: np.ndarray) -> None:
+        for i in range(len(out)):
+            out[i] = steppers[name](position[name])
+            position[name] = (position[name] + 1) % n
+
+    for name in steppers:  # first calls (caches, lazy imports) untimed, then both start again
+        run(name, np.empty(min(block, 200)))
+        position[name] = 0
+    rng = np.random.default_rng(seed)
+    samples = {name: np.empty((rounds, block)) for name in steppers}
+    for r in range(rounds):
+        for name in rng.permutation(list(steppers)):
+            run(str(name), samples[str(name)][r])
+    ours, theirs = samples["zoomvs"], samples[anchor]
+    per_round = np.median(ours, axis=1) / np.median(theirs, axis=1)
+    ratio = float(np.median(ours) / np.median(theirs))
+    lo, hi = np.percentile(per_round, [10, 90])
+    ours_label = f"zoomvs step ({replay.sc.controller.name}, {experiment})"
+    print(f"{experiment} against {anchor}: {rounds} rounds of {block} zoomvs steps and {block} {anchor} steps each, "
+          f"in an order shuffled per round (seed {seed}), in one process")
+    print(f"  {ours_label:64s} {_stats(ours)}")
+    print(f"  {other.label:64s} {_stats(theirs)}")
+    print(f"  zoomvs ÷ {anchor}: {ratio:.2f} (ratio of the medians); per-round ratios of the medians, 10–90 %: {lo:.2f}–{hi:.2f}")
+    return {"zoomvs": ours.ravel(), anchor: theirs.ravel(), "ratio": ratio, "per_round": per_round}
+
+
+def _version(package: str) -> str:
+    try:
+        return importlib.metadata.version(package)
+    except importlib.metadata.PackageNotFoundError:
+        return "?"
 
 
 def bench_sweep(name: str = "ablation-visibility", starts: int = 4, workers: int = 0) -> None:
