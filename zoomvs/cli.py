@@ -116,9 +116,12 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from .bench import bench_panda, bench_paper, bench_sweep
+    from .bench import bench_against, bench_panda, bench_paper, bench_sweep, check_anchor
 
-    if args.target == "sweep":
+    if args.against is not None:
+        check_anchor(args.target, args.against)  # before any work: the target it compares on, its package
+        bench_against(args.target, args.against, steps=args.steps, rounds=args.rounds)
+    elif args.target == "sweep":
         bench_sweep()
     else:
         (bench_paper if args.target == "paper" else bench_panda)(steps=args.steps, repeats=args.repeats)
@@ -199,8 +202,14 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="benchmark the control step")
     bench.add_argument("target", choices=["paper", "panda", "sweep"],
                        help="paper: the free-camera simulations; panda: the QP on Panda and UR5; sweep: runs/s and parallel efficiency")
-    bench.add_argument("--steps", type=_count, default=5000, help="control steps timed (default 5000)")
+    bench.add_argument("--steps", type=_count, default=5000, help="control steps timed (default 5000; with --against, of each)")
     bench.add_argument("--repeats", type=_count, default=7, help="whole simulations timed (paper; default 7)")
+    bench.add_argument("--against", choices=["pink", "corke"],
+                       help="time the step against an anchor in one process, in interleaved shuffled rounds, and "
+                            "print the ratio: pink (with panda: pink's solve_ik on the Panda) or corke (with paper: "
+                            "machinevision-toolbox's IBVS.step); needs pip install 'zoomvs[bench]'")
+    bench.add_argument("--rounds", type=_count, default=30,
+                       help="with --against: rounds, each a block of steps/rounds steps of each (default 30)")
     bench.set_defaults(func=cmd_bench)
     sweep = sub.add_parser("sweep", help="run an ablation sweep on all cores or on a Dask cluster (resumable)")
     sweep.add_argument("sweep", help="a shipped sweep name or a sweep TOML path")
