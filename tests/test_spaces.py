@@ -107,6 +107,25 @@ def test_three_point_regressor_matches_spec_formula():
     assert np.allclose(lin.regressor(v), W, atol=1e-12)
 
 
+@pytest.mark.parametrize("references", [(0, 1, 2), (4, 1, 7), (11, 0, 6)])
+def test_three_point_kernel_is_spec_formula_in_numpy(references, skewed_camera):
+    """s = (Q⁻¹ p_k) over the other points and D = C ⊗ Q⁻¹[:, :2], C_kj = δ_kj − q_k[j'] (reference j = r_j'),
+    from dq_k = Q⁻¹ (dp_k − Σ_j q_kj dp_rj) (SPEC §3.1), to 1e-12."""
+    space = make_space("three-point", references=references)
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        X = start_pose(d=rng.uniform(-0.3, 0.3, 3) + (0.7, 0.3, -0.1), yaw=rng.uniform(-3, 3))
+        p, _ = _image(skewed_camera, X, rng.uniform(0.008, 0.02))
+        s, D = space.sensitivity(p)
+        refs, others = list(references), [k for k in range(len(p)) if k not in references]
+        Q_inv = np.linalg.inv(p[refs].T)
+        q = p[others] @ Q_inv.T
+        C = np.eye(len(p))[others]
+        C[:, refs] -= q
+        assert np.allclose(s, q.ravel(), rtol=0, atol=1e-12 * np.abs(q).max())
+        assert np.allclose(D, np.kron(C, Q_inv[:, :2]), rtol=0, atol=1e-12 * np.abs(D).max())
+
+
 @pytest.mark.parametrize("name", INVARIANT + ["three-point-angle"])
 def test_common_depth_scale_is_unobservable(name):
     """K-invariant features cannot see a common scale of the depths: W(v) 1 = 0. For the three-point

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 from scipy.linalg import lapack
 
 from ..errors import GeometryError
@@ -41,10 +42,28 @@ def _inverse(Q: np.ndarray) -> np.ndarray:
     return Q_inv
 
 
-def _index(indices: np.ndarray) -> slice | np.ndarray:
-    """A slice for consecutive ascending indices (indexing with it gives a view), else the indices."""
-    start = int(indices[0])
-    return slice(start, start + len(indices)) if np.array_equal(indices, np.arange(start, start + len(indices))) else indices
+@njit(cache=True)
+def _coordinates(p: np.ndarray, references: tuple[int, int, int], Q_inv: np.ndarray, extra: int) -> tuple[np.ndarray, np.ndarray]:
+    """(s, D) with s = (q_k) over the points k that are not references (in order), q_k = Q⁻¹ p_k, and
+    D = ∂s/∂p from dq_k = Q⁻¹ (dp_k − Σ_j q_kj dp_rj) (dp's third entry is 0, so only Q⁻¹[:, :2] enters);
+    ``extra`` rows (zero) are left after them."""
+    n = p.shape[0]
+    m = 3 * (n - 3)
+    s = np.empty(m + extra)
+    D = np.zeros((m + extra, 2 * n))
+    row = 0
+    for k in range(n):
+        if k == references[0] or k == references[1] or k == references[2]:
+            continue
+        for a in range(3):
+            s[row + a] = Q_inv[a, 0] * p[k, 0] + Q_inv[a, 1] * p[k, 1] + Q_inv[a, 2] * p[k, 2]
+        for a in range(3):
+            for c in range(2):
+                D[row + a, 2 * k + c] = Q_inv[a, c]
+                for j in range(3):
+                    D[row + a, 2 * references[j] + c] = -s[row + j] * Q_inv[a, c]
+        row += 3
+    return s, D
 
 
 class ThreePointSpace(FeatureSpace):
@@ -61,7 +80,6 @@ class ThreePointSpace(FeatureSpace):
         self.max_condition = max_condition
         self.angle_weight = angle_weight
         self.name = "three-point-angle" if with_angle else "three-point"
-        self._layout_cache: tuple[int, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def validate(self, p: np.ndarray, image: str) -> None:
         if max(self.references) >= len(p):
@@ -73,57 +91,25 @@ class ThreePointSpace(FeatureSpace):
                 f"reference points {a}, {b}, {c} are collinear or nearly so in the {image} image "
                 f"(condition number {cond:.3g} > {self.max_condition:g}); choose other reference points")
 
-    def _layout(self, n: int) -> tuple:
-        """For n points: (reference index, other index, C₁, R, E). The indices are slices when the points
-        are consecutive (views, not copies). C₁ (n_o×2n) holds the δ_ij entries of C with every column
-        doubled (for u and v); q_jᵀ R adds the reference columns; Q⁻¹[:, :2] E repeats Q⁻¹[:, :2] per point."""
-        if self._layout_cache is None or self._layout_cache[0] != n:
-            refs = np.array(self.references)
-            others = np.setdiff1d(np.arange(n), refs)
-            C1 = np.zeros((len(others), n, 2))
-            C1[np.arange(len(others)), others] = 1.0
-            R = np.zeros((3, n, 2))
-            R[np.arange(3), refs] = 1.0
-            E = np.tile(np.eye(2), n)
-            self._layout_cache = (n, _index(refs), _index(others), C1.reshape(len(others), 2 * n), R.reshape(3, 2 * n), E)
-        return self._layout_cache[1:]
-
     def _angle(self, p: np.ndarray) -> tuple[float, float, float]:
         """(θ12, Δu, Δv) of the segment p_r1 → p_r2."""
         (u1, v1, _), (u2, v2, _) = p[self.references[0]].tolist(), p[self.references[1]].tolist()
         du, dv = u2 - u1, v2 - v1
         return math.atan2(dv, du), du, dv
 
-    def _coordinates(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple]:
-        """(s with its angle entry still to fill, Q⁻¹, the q_k of the other points as rows of s, layout)."""
-        layout = self._layout(len(p))
-        refs, others, C1 = layout[:3]
-        Qinv = _inverse(p[refs].T)
-        s = np.empty(3 * len(C1) + self.with_angle)
-        q = p[others].dot(Qinv.T, out=s[:3 * len(C1)].reshape(len(C1), 3))  # row k: q of point others[k]
-        return s, Qinv, q, layout
-
     def features(self, p: np.ndarray, K: np.ndarray | None = None) -> np.ndarray:
-        s = self._coordinates(p)[0]
-        if self.with_angle:
-            s[-1] = self.angle_weight * self._angle(p)[0]
-        return s
+        return self.sensitivity(p)[0]
 
     def sensitivity(self, p: np.ndarray, K: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        n = len(p)
-        s, Qinv, q, (_, _, C1, R, E) = self._coordinates(p)
-        n_o = len(C1)
-        # dq_k = Q⁻¹[:, :2] Σ_j C_kj dp_j with C_kj = δ_kj − q_jk (j a reference): D = C ⊗ Q⁻¹[:, :2]
-        D = np.empty((len(s), 2 * n))
-        np.multiply((C1 - q.dot(R))[:, None, :], Qinv[:, :2].dot(E), out=D[:3 * n_o].reshape(n_o, 3, 2 * n))
+        s, D = _coordinates(p, self.references, _inverse(p[list(self.references)].T), int(self.with_angle))
         if not self.with_angle:
             return s, D
+        # θ12 = atan2(Δv, Δu): dθ12 = (Δu dΔv − Δv dΔu) / (Δu² + Δv²), Δ = p_r2 − p_r1
         theta, du, dv = self._angle(p)
         s[-1] = self.angle_weight * theta
         w = self.angle_weight / (du * du + dv * dv)
-        D[-1] = 0.0
-        r0, r1 = 2 * self.references[0], 2 * self.references[1]
-        D[-1, r1], D[-1, r1 + 1], D[-1, r0], D[-1, r0 + 1] = -w * dv, w * du, w * dv, -w * du
+        r1, r2 = 2 * self.references[0], 2 * self.references[1]
+        D[-1, r1], D[-1, r1 + 1], D[-1, r2], D[-1, r2 + 1] = w * dv, -w * du, -w * dv, w * du
         return s, D
 
     def error(self, s: np.ndarray, s_star: np.ndarray) -> np.ndarray:
