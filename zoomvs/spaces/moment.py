@@ -51,14 +51,14 @@ scales T_m and T_m* alike, so the goal stays s̃ = 0; a wrong principal point sh
 from __future__ import annotations
 
 import math
-from functools import lru_cache
 
 import numpy as np
 
 from ..errors import ConfigError, GeometryError
 from .base import FeatureSpace, angle_last_error
 
-_UPPER_HALF_DIAG = np.triu(np.ones((3, 3))) - 0.5 * np.eye(3)
+#: rows u, v of the mask that takes X = T⁻¹ dT from Y: its upper triangle with the diagonal halved
+_UPPER_HALF_DIAG = (np.triu(np.ones((3, 3))) - 0.5 * np.eye(3))[:2]
 
 #: φ's weight in s. It does not change the pseudo-inverse step of a 4-DOF camera (φ is the only row that sees
 #: ω_z) but it weighs φ's prediction error in the adaptive depth law and φ in ‖s̃‖: on 30 random starts of
@@ -213,7 +213,7 @@ class MomentSpace(FeatureSpace):
         t = T_inv[:, :2]  # t_c = T⁻¹ e_c, c ∈ {u, v}
         # direction dp_j = e_c: Y = (t_c q_jᵀ + q_j t_cᵀ) / n; −X for the rows a ∈ {u, v} only, stored (j, c, a, b)
         neg_X = t[:2].T[None, :, :, None] * q[:, None, None, :] + q[:, None, :2, None] * t.T[None, :, None, :]
-        neg_X *= _neg_upper_half_diag(n)
+        neg_X *= _UPPER_HALF_DIAG / -n
         # dq_i[a] = −Σ_b X[a, b] q_i[b] + δ_ij t_c[a]; computed as (j, c, a, i)
         D = neg_X.reshape(4 * n, 3).dot(q.T).reshape(n, 2, 2, n)
         diagonal = np.arange(n)
@@ -246,10 +246,3 @@ class MomentSpace(FeatureSpace):
     def error(self, s: np.ndarray, s_star: np.ndarray) -> np.ndarray:
         return angle_last_error(s, s_star, self.angle_weight) if self.with_angle else s - s_star
 
-
-@lru_cache(maxsize=8)
-def _neg_upper_half_diag(n: int) -> np.ndarray:
-    """−(upper triangle of Y with its diagonal halved) / n as a factor on Y's rows u, v (2×3); read-only."""
-    factor = -_UPPER_HALF_DIAG[:2] / n
-    factor.flags.writeable = False
-    return factor
