@@ -45,3 +45,4 @@ class Command:
     zoom_limited: bool = False  #: the zoom rate sits on a lens or zoom-rate bound
     solver_failures: int = 0  #: solvers that failed before the one that answered
     solver: str = ""
+    waiting: bool = False  #: too few points in view: the camera is held while the zoom zooms out

@@ -21,7 +21,8 @@ from zoomvs import runlog
 from zoomvs.config import load_experiment
 from zoomvs.metrics import summarize
 from zoomvs.runlog import RunLogError, load_run, save_run
-from zoomvs.simulation import RunLog, simulate
+from zoomvs.runlog import RunLog
+from zoomvs.simulation import simulate
 
 from hostile import refused
 

@@ -10,7 +10,7 @@ from zoomvs.config import load_experiment
 from zoomvs.geometry import pose_error
 from zoomvs.metrics import SETTLE_ROTATION, retreat, settle_tolerance, time_to_converge
 from zoomvs.report import comparison_table, side_by_side, summary_lines
-from zoomvs.simulation import Run, RunLog
+from zoomvs.runlog import Run, RunLog
 
 from conftest import run_experiment
 
@@ -29,7 +29,8 @@ def _run(name, relative_poses):
     log = RunLog.allocate(len(relative_poses), len(sc.points_W), 6, 0, 6)
     log.t[:] = np.arange(len(relative_poses)) * DT
     log.X_WC[:] = [sc.X_goal @ X for X in relative_poses]
-    return Run(sc, log, np.zeros((len(sc.points_W), 2)), "converged", "", 0.0)
+    return Run(scenario=sc, log=log, p_star=np.zeros((len(sc.points_W), 2)), outcome="converged", message="",
+               wall_time=0.0)
 
 
 def _at(position=(0.0, 0.0, 0.0), rotvec=(0.0, 0.0, 0.0)):

@@ -16,8 +16,8 @@ from zoomvs import simulation
 from zoomvs.config import load_experiment
 from zoomvs.control import Command
 from zoomvs.errors import ConfigError
-from zoomvs.geometry import pose_error
 from zoomvs.metrics import summarize
+from zoomvs.geometry import points_in_frame, pose_error
 from zoomvs.simulation import RemainingMotion, Tolerances, _judge_pose, observe, simulate, step_input
 
 from conftest import run_experiment
@@ -157,7 +157,8 @@ def test_the_stall_test_waits_for_a_pose_converging_along_a_weak_direction(tmp_p
     sc = _tilted(tmp_path, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], '[depth]\nestimator = "true"\n')
     plant = sc.make_plant()
     obs = observe(sc, plant, sc.space.features(sc.desired_image()))
-    J = step_input(sc, plant, obs, np.zeros(len(obs.lin.s)), obs.eps_true).J_s
+    eps_true = 1.0 / points_in_frame(plant.X_WC, sc.points_W)[:, 2]
+    J = step_input(sc, plant, obs, np.zeros(len(obs.lin.s)), eps_true).J_s
     _, S, Vt = np.linalg.svd(J)
     assert S[-1] < 0.01 * S[0]  # the weak direction: translation along the optical axis (and x), σ ≈ 0.005
     offset = 0.01 * Vt[-1] + 0.001 * Vt[0]  # 10 mm along the weak direction, 1 mm along the strongest

@@ -17,8 +17,8 @@ from zoomvs.zoom import UNSEEN, Margins, ZoomRule
 
 
 def _input(delta, f=15e-3, dt=0.01):
-    return StepInput(np.zeros(7), np.zeros((7, 6)), np.zeros(7), np.zeros((24, 6)), np.zeros((12, 3)), np.zeros(24),
-                     np.eye(6), None, f, delta, dt)
+    return StepInput(s_tilde=np.zeros(7), J_s=np.zeros((7, 6)), s_f=np.zeros(7), J_p=np.zeros((24, 6)),
+                     p=np.zeros((12, 3)), dp_dlnf=np.zeros(24), J_cam=np.eye(6), q=None, f=f, delta=delta, dt=dt)
 
 
 def test_the_rule_zooms_out_at_rho_unseen_while_a_point_is_out_of_view():

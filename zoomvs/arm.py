@@ -7,18 +7,24 @@ revolute and prismatic joints at constant q̇.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 
+from .plant import lens_stop
 from .robot import Robot
 
 
 class ArmPlant:
-    def __init__(self, robot: Robot, q: np.ndarray, f: float) -> None:
+    """A velocity-controlled arm carrying the camera; the lens stops at the ends of ``f_range``."""
+
+    def __init__(self, robot: Robot, q: np.ndarray, f: float, f_range: tuple[float, float] = (0.0, math.inf)) -> None:
         self.robot = robot
         self.model, self.data = robot.model, robot.model.createData()
         self.q = np.array(q, dtype=float)
         self.f = float(f)
+        self.f_range = f_range
         self._update()
 
     @property
@@ -41,5 +47,5 @@ class ArmPlant:
 
     def step(self, qdot: np.ndarray, f_next: float, dt: float) -> None:
         self.q = pin.integrate(self.model, self.q, qdot * dt)
-        self.f = f_next
+        self.f = lens_stop(f_next, self.f_range)
         self._update()

@@ -88,8 +88,10 @@ class ControlStep:
         obs = observe(sc, plant, self.s_star)
         s_tilde = space.error(obs.lin.s, self.s_star)
         t2 = clock()
-        depth_obs = DepthObservation(s_tilde, obs.eps_true) if prev is None else DepthObservation(
-            s_tilde, obs.eps_true, space.error(obs.lin.s, prev[0]) / sc.dt, prev[1], prev[2], sc.dt)
+        eps_true = log.eps_true[k]
+        depth_obs = DepthObservation(s_tilde=s_tilde, eps_true=eps_true) if prev is None else DepthObservation(
+            s_tilde=s_tilde, eps_true=eps_true, s_rate=space.error(obs.lin.s, prev[0]) / sc.dt, regressor=prev[1],
+            known_rate=prev[2], dt=sc.dt)
         eps = self.estimator.update(depth_obs)
         t3 = clock()
         inp = step_input(sc, plant, obs, s_tilde, eps)

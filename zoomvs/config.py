@@ -266,7 +266,7 @@ def _plant(cfg: dict, camera: ZoomCamera, f_rate_max: float, robot: Robot | None
                 raise ConfigError(f"{path}: {section}.q is for arm plants; a free camera takes a pose")
         X_start, X_goal = _pose(cfg["start"], f"{path}: [start]"), _pose(cfg["goal"], f"{path}: [goal]")
         dofs = plant["dofs"]
-        return points, X_start, X_goal, lambda: FreeCameraPlant(X_start, f_start, dofs)
+        return points, X_start, X_goal, lambda: FreeCameraPlant(X_start, f_start, dofs, camera.f_range)
     if cfg["goal"]["q"] is None:
         raise ConfigError(f"{path}: goal.q (the joint configuration where the desired image is taken) is required for an arm")
     q_goal = robot.check_configuration(cfg["goal"]["q"], f"{path}: goal.q")
@@ -282,7 +282,7 @@ def _plant(cfg: dict, camera: ZoomCamera, f_rate_max: float, robot: Robot | None
                               f"joint limits (inverse-kinematics residual {residual:.3g}); give start.q instead")
     X_start = robot.camera_pose(q_start)
     if not torque:
-        return points_W, X_start, X_goal, lambda: ArmPlant(robot, q_start, f_start)
+        return points_W, X_start, X_goal, lambda: ArmPlant(robot, q_start, f_start, camera.f_range)
     from .torque import TorqueArmPlant, ZoomMotor
 
     def make_plant() -> TorqueArmPlant:
@@ -414,8 +414,9 @@ def load_experiment(name_or_path: str, controller: str | None = None,
         make_estimator=lambda: make_estimator(depth["estimator"], eps0, **est_options), make_plant=make_plant,
         zoom=zoom, X_start=X_start, f_start=f_start, X_goal=X_goal, f_goal=f_goal,
         dt=run["dt"], t_max=run["t_max"], report_time=run["report_time"],
-        tolerances=Tolerances(run["tol_features"], run["tol_translation"], run["tol_rotation"], run["stall_window"],
-                              run["steady_window"], run["stop_fraction"]),
+        tolerances=Tolerances(features=run["tol_features"], translation=run["tol_translation"],
+                              rotation=run["tol_rotation"], stall_window=run["stall_window"],
+                              steady_window=run["steady_window"], stop_fraction=run["stop_fraction"]),
         description=cfg[""]["description"], settings=cfg, robot=robot, estimator=depth["estimator"],
         sensing=_sensing(cfg, run["dt"], path), camera_model=camera_model,
         f_rate_max=f_rate_max)

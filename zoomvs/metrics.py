@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 from .geometry import points_in_frame, pose_error
-from .simulation import Run, steady_error
+from .runlog import Run
+from .simulation import steady_error
 
 
 #: rad (or m): a joint this far past a limit is outside it; a QP that stops a joint on its bound leaves

@@ -1,17 +1,18 @@
-"""The controller's image at each control step (DESIGN "data flow": render ─▶ p + noise, latency).
+"""The servo's image at each control step (DESIGN "data flow": frames ─▶ features, depth estimate).
 
-Frames come from the :class:`~zoomvs.sensing.Sensor`. Between frames the controller holds the newest
-frame's features and linearization ("hold"), or predicts the image from its own commands ("predict"):
+Frames (:class:`~zoomvs.sensing.Frame`) arrive at the camera's rate, possibly late. Between frames the
+servo holds the newest frame's features and linearization ("hold"), or predicts the image from what the
+camera did ("predict"):
 
     p̂_k = p̃(k_c) + Σ_{i=k_c}^{k−1} ṗ̂_i dt,   ṗ̂_i = J_p(p̂_i, ε̂) v_i + (p̂_i − c) ζ_i,
 
 with k_c the step the newest delivered frame was taken at, so the prediction also bridges the latency.
-Points outside the image are not measured: the features are those of the visible subset, with its own
+Points not seen (NaN rows) are not measured: the features are those of the visible subset, with its own
 desired features (:func:`~zoomvs.spaces.subset.restrict`; the three-point space picks new references if
 one of its own is lost). The depth estimator runs once per delivered frame, on the feature change
-between consecutive frames of the same visible subset and the mean commanded twist and zoom rate
-between them; the depths of points not seen keep their estimates. The controller's camera model K̂ (calibration)
-and the encoder's reading f̂ are used throughout; only the true projection uses the true camera.
+between consecutive frames of the same visible subset and the mean camera twist and zoom rate between
+them; the depths of points not seen keep their estimates. The servo's camera model K̂ (calibration) and
+the encoder's readings f̂ are used throughout.
 """
 
 from __future__ import annotations
@@ -20,9 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .camera import ZoomCamera
 from .depth import DepthEstimator, DepthObservation
 from .errors import GeometryError, TargetLost
-from .geometry import points_in_frame
 from .sensing import Frame
 from .spaces import FeatureSpace, Linearization, linearize
 from .spaces.subset import restrict
@@ -30,15 +31,12 @@ from .spaces.subset import restrict
 
 @dataclass(slots=True)
 class Observation:
-    """What the camera sees at one step, and its linearization."""
+    """What the servo sees at one step, and its linearization."""
 
-    P_C: np.ndarray  #: points in the camera frame (n×3)
-    p: np.ndarray  #: measured pixels p̃ (n×3): what the controller sees
-    lin: object  #: Linearization at p̃
-    eps_true: np.ndarray
-    p_true: np.ndarray  #: true pixels p (n×3)
-    f: float  #: the focal length the controller reads (encoder f̂)
-    space: FeatureSpace  #: the space of the points in view (the scenario's if all are)
+    p: np.ndarray  #: the servo's pixels (n×3 of the points in view): measured p̃, or predicted between frames
+    lin: Linearization  #: at p
+    f: float  #: the focal length the servo reads (encoder f̂)
+    space: FeatureSpace  #: the space of the points in view (the servo's if all are)
     s_star: np.ndarray  #: its desired features
     points: np.ndarray | None = None  #: indices of the points in view (None: all); p and lin are theirs
 
@@ -47,11 +45,14 @@ class Observation:
 class FrameView:
     """The features of one delivered frame: the space and desired features of its visible points."""
 
+    k: int  #: the control step the frame was taken at
+    f: float  #: the encoder's reading then
+    eps_true: np.ndarray | None
     space: FeatureSpace
     s_star: np.ndarray
     points: np.ndarray | None  #: indices of the visible points (None: all)
     key: tuple[int, ...]  #: the visible points as a tuple, naming the subset
-    p: np.ndarray  #: their measured pixels
+    p: np.ndarray  #: their measured pixels (n×3)
     lin: Linearization
 
     @property
@@ -63,59 +64,67 @@ class FrameView:
         return tuple(int(self.points[r]) for r in refs)
 
 
+def homogeneous(p: np.ndarray) -> np.ndarray:
+    """Pixels (n×2 or n×3) as homogeneous rows (u, v, 1), as floats."""
+    p = np.asarray(p, dtype=float)
+    return p if p.shape[1] == 3 else np.hstack([p, np.ones((len(p), 1))])
+
+
 class Perception:
-    def __init__(self, sc, estimator: DepthEstimator, s_star: np.ndarray) -> None:
-        self.sc, self.estimator = sc, estimator
-        self.model = sc.camera_model or sc.camera  #: K̂(f): what the controller believes the camera is
-        self.sensor = sc.sensing.sensor(sc.dt)
-        self.p_star = sc.desired_image()
-        self.subsets: dict[tuple[int, ...], tuple[FeatureSpace, np.ndarray]] = {tuple(range(len(sc.points_W))): (sc.space, s_star)}
+    """Frames to features for the servo: visible subsets, hold or predict between frames, and the depth
+    estimator's update at each delivered frame."""
+
+    def __init__(self, space: FeatureSpace, p_star: np.ndarray, K_star: np.ndarray, model: ZoomCamera,
+                 estimator: DepthEstimator, dt: float, predict: bool = False) -> None:
+        n = len(p_star)
+        self.model, self.estimator, self.dt = model, estimator, dt  #: model: K̂(f), what the servo believes the camera is
+        self.p_star, self.K_star = p_star, K_star  #: the desired image (n×3) and K̂(f̂*) it was taken with
+        self.subsets: dict[tuple[int, ...], tuple[FeatureSpace, np.ndarray]] = {
+            tuple(range(n)): (space, space.features(p_star, K_star))}
         self.events: list[str] = []  #: changes of the visible subset and of the references, with their times
-        self.last: tuple[Frame, FrameView] | None = None  #: the newest delivered frame
-        predict = sc.sensing.between_frames == "predict"
+        self.last: FrameView | None = None  #: the newest delivered frame
         #: k -> M_k = Σ_{i<k} ṗ̂_i dt, the predicted pixel motion since the start (predict only), kept from
         #: the newest delivered frame's step on
-        self.motion = {0: np.zeros((len(sc.points_W), 2))} if predict else None
+        self.motion = {0: np.zeros((n, 2))} if predict else None
 
-    def view(self, k: int, plant, twists: np.ndarray, f_rates: np.ndarray):
-        """The controller's :class:`Observation` at step k. ``twists`` and ``f_rates`` are the camera
-        twists and zoom rates of the steps before k (the run log). Raises GeometryError if a point is
-        behind the camera."""
-        sc = self.sc
-        P_C = points_in_frame(plant.X_WC, sc.points_W)
-        p_true = sc.camera.project(P_C, plant.f)
-        eps_true = 1.0 / P_C[:, 2]
-        f_read = self.sensor.read_focal_length(plant.f)
-        frame = self.sensor.deliver(k, p_true, eps_true, f_read)
+    @property
+    def s_star(self) -> np.ndarray:
+        """The desired features of every point."""
+        return self.subsets[tuple(range(len(self.p_star)))][1]
+
+    def view(self, k: int, frame: Frame | None, f_read: float, twists: np.ndarray, f_rates: np.ndarray) -> Observation:
+        """The servo's :class:`Observation` at step k, given the frame delivered at k (None: none) and
+        the encoder's reading now. ``twists`` and ``f_rates`` are the camera twists and zoom rates of the
+        steps before k. Raises TargetLost if too few points are in view."""
         if frame is None and self.last is None:
-            raise TargetLost(f"t = {k * sc.dt:.2f} s: no frame with enough points in view yet")
+            raise TargetLost(f"t = {k * self.dt:.2f} s: no frame with enough points in view yet")
         if frame is not None:
-            view = self._frame_view(frame)
-            self._update_depth(frame, view, twists, f_rates)
-            self.last = (frame, view)
+            view = self._frame_view(frame, k if frame.k is None else frame.k)
+            self._update_depth(view, twists, f_rates)
+            self.last = view
             if self.motion is not None:  # the prediction starts from this frame: older motion is not read again
-                self.motion = {i: M for i, M in self.motion.items() if i >= frame.k}
-        frame, view = self.last
+                self.motion = {i: M for i, M in self.motion.items() if i >= view.k}
+        view = self.last
         p, lin = view.p, view.lin
-        if self.motion is not None and k > frame.k:
-            motion = self.motion[k] - self.motion[frame.k]
+        if self.motion is not None and k > view.k:
+            motion = self.motion[k] - self.motion[view.k]
             p = p.copy()
             p[:, :2] += motion if view.points is None else motion[view.points]
             lin = linearize(view.space, p, self.model.intrinsics(f_read), f_read)
-        return Observation(P_C, p, lin, eps_true, p_true, f_read, view.space, view.s_star, view.points)
+        return Observation(p=p, lin=lin, f=f_read, space=view.space, s_star=view.s_star, points=view.points)
 
     def lost(self, k: int) -> None:
         """Step k had too few points in view to servo (the servo waits): the next frame starts afresh,
         and the prediction carries no motion over the step."""
         self.last = None
         if self.motion is not None:
-            self.motion[k + 1] = self.motion.get(k, np.zeros((len(self.sc.points_W), 2)))
+            self.motion[k + 1] = self.motion.get(k, np.zeros((len(self.p_star), 2)))
 
-    def advance(self, k: int, obs, J_p: np.ndarray, twist: np.ndarray, zeta: float) -> None:
+    def advance(self, k: int, obs: Observation, J_p: np.ndarray, twist: np.ndarray, zeta: float) -> None:
         """Integrate the predicted pixel motion of the points in view over step k (predict only):
         ṗ̂ = J_p v + d ζ."""
         if self.motion is not None:
-            rate = (J_p @ twist + obs.lin.d * zeta).reshape(-1, 2) * self.sc.dt
+            rate = (J_p @ twist + obs.lin.d * zeta).reshape(-1, 2) * self.dt
             M = self.motion[k].copy()
             if obs.points is None:
                 M += rate
@@ -123,45 +132,45 @@ class Perception:
                 M[obs.points] += rate
             self.motion[k + 1] = M
 
-    def _frame_view(self, frame: Frame) -> FrameView:
+    def _frame_view(self, frame: Frame, k: int) -> FrameView:
         """Features of a frame's visible points; raises TargetLost if too few are visible."""
-        sc = self.sc
-        inside = sc.camera.inside(frame.p_true)
+        p_all = homogeneous(frame.p)
+        inside = ~np.isnan(p_all[:, :2]).any(axis=1)
         points = None if inside.all() else np.flatnonzero(inside)
         key = tuple(np.flatnonzero(inside).tolist())
         if key not in self.subsets:
-            in_use = None if self.last is None else self.last[1].references
+            in_use = None if self.last is None else self.last.references
             try:
-                space = restrict(sc.space, points, self.p_star, frame.p, in_use)
+                space = restrict(self.subsets[tuple(range(len(self.p_star)))][0], points, self.p_star, p_all, in_use)
             except GeometryError as exc:
-                raise TargetLost(f"t = {frame.k * sc.dt:.2f} s: {exc}") from None
-            self.subsets[key] = (space, space.features(self.p_star[points], sc.desired_intrinsics()))
+                raise TargetLost(f"t = {k * self.dt:.2f} s: {exc}") from None
+            self.subsets[key] = (space, space.features(self.p_star[points], self.K_star))
         space, s_star = self.subsets[key]
-        p = frame.p if points is None else frame.p[points]
-        view = FrameView(space, s_star, points, key, p, linearize(space, p, self.model.intrinsics(frame.f), frame.f))
-        if self.last is None or key != self.last[1].key:
+        p = p_all if points is None else p_all[points]
+        view = FrameView(k=k, f=frame.f, eps_true=frame.eps_true, space=space, s_star=s_star, points=points, key=key,
+                         p=p, lin=linearize(space, p, self.model.intrinsics(frame.f), frame.f))
+        if self.last is None or key != self.last.key:
             seen = "all points" if points is None else f"points {', '.join(str(i + 1) for i in points)}"
             refs = view.references
-            self.events.append(f"t = {frame.k * sc.dt:.2f} s: {seen} in view"
+            self.events.append(f"t = {k * self.dt:.2f} s: {seen} in view"
                                + ("" if refs is None else f"; references {', '.join(str(i + 1) for i in refs)}"))
         return view
 
-    def _update_depth(self, frame: Frame, view: FrameView, twists: np.ndarray, f_rates: np.ndarray) -> None:
+    def _update_depth(self, view: FrameView, twists: np.ndarray, f_rates: np.ndarray) -> None:
         lin = view.lin
         s_tilde = view.space.error(lin.s, view.s_star)
-        if self.last is None or self.last[1].key != view.key:  # a new subset: no feature change to read
-            self.estimator.update(DepthObservation(s_tilde, frame.eps_true, ds_dp=lin.ds_dp))
+        before = self.last
+        if before is None or before.key != view.key:  # a new subset: no feature change to read
+            self.estimator.update(DepthObservation(s_tilde=s_tilde, eps_true=view.eps_true, ds_dp=lin.ds_dp))
             return
-        before, view_before = self.last
-        lin_before = view_before.lin
-        span = slice(before.k, frame.k)
-        dt = (frame.k - before.k) * self.sc.dt
+        span = slice(before.k, view.k)
+        dt = (view.k - before.k) * self.dt
         v, f_rate = twists[span].mean(axis=0), f_rates[span].mean()
-        W = lin_before.regressor(v[:3])
+        W = before.lin.regressor(v[:3])
         if view.points is not None:  # columns of the points not seen are zero: their depths keep their estimates
-            W_all = np.zeros((len(W), len(frame.eps_true)))
+            W_all = np.zeros((len(W), len(self.p_star)))
             W_all[:, view.points] = W
             W = W_all
         self.estimator.update(DepthObservation(
-            s_tilde, frame.eps_true, view.space.error(lin.s, lin_before.s) / dt, W,
-            lin_before.J_R @ v[3:] + lin_before.s_f * f_rate, dt, lin.ds_dp))
+            s_tilde=s_tilde, eps_true=view.eps_true, s_rate=view.space.error(lin.s, before.lin.s) / dt, regressor=W,
+            known_rate=before.lin.J_R @ v[3:] + before.lin.s_f * f_rate, dt=dt, ds_dp=lin.ds_dp))

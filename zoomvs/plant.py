@@ -1,7 +1,11 @@
-"""Plants: what the controller moves. A plant exposes the camera pose X_WC, the camera Jacobian J_cam
-(v_c = J_cam q̇, 6×nv, camera frame) and integrates a command (q̇, f_next) over one period."""
+"""Plants: what the controller moves (:class:`Plant`). A plant exposes the camera pose X_WC, the camera
+Jacobian J_cam (v_c = J_cam q̇, 6×nv, camera frame) and integrates a command (q̇, f_next) over one
+period; its lens stops at the ends of its range."""
 
 from __future__ import annotations
+
+import math
+from typing import Protocol
 
 import numpy as np
 
@@ -12,16 +16,37 @@ from .geometry import integrate_body_twist
 FREE_CAMERA_DOFS = {4: (0, 1, 2, 5), 6: (0, 1, 2, 3, 4, 5)}
 
 
+class Plant(Protocol):
+    """What :func:`~zoomvs.simulation.simulate` moves (an arm also has its joint positions q)."""
+
+    X_WC: np.ndarray  #: camera pose in the world (4×4)
+    f: float  #: focal length (m)
+
+    @property
+    def nv(self) -> int: ...
+
+    def camera_jacobian(self) -> np.ndarray: ...
+
+    def step(self, qdot: np.ndarray, f_next: float, dt: float) -> None:
+        """Apply q̇ for dt and drive the lens to f_next, clipped to its range."""
+
+
+def lens_stop(f: float, f_range: tuple[float, float]) -> float:
+    """f clipped to the lens range [f_min, f_max]."""
+    return min(max(f, f_range[0]), f_range[1])
+
+
 class FreeCameraPlant:
     """A free-flying camera. ``dofs = 4`` commands (v_x, v_y, v_z, ω_z) as in the paper's experiments,
     ``dofs = 6`` the full twist. The pose is integrated with the exact SE(3) exponential."""
 
-    def __init__(self, X_WC: np.ndarray, f: float, dofs: int = 4) -> None:
+    def __init__(self, X_WC: np.ndarray, f: float, dofs: int = 4,
+                 f_range: tuple[float, float] = (0.0, math.inf)) -> None:
         if dofs not in FREE_CAMERA_DOFS:
             raise ConfigError(f"free camera: dofs must be 4 or 6 (got {dofs})")
         self.X_WC = np.array(X_WC, dtype=float)
         self.f = float(f)
-        self.dofs = dofs
+        self.dofs, self.f_range = dofs, f_range
         self.J_cam = np.eye(6)[:, list(FREE_CAMERA_DOFS[dofs])]
 
     @property
@@ -37,4 +62,4 @@ class FreeCameraPlant:
 
     def step(self, qdot: np.ndarray, f_next: float, dt: float) -> None:
         self.X_WC = integrate_body_twist(self.X_WC, self.J_cam @ qdot, dt)
-        self.f = f_next
+        self.f = lens_stop(f_next, self.f_range)

@@ -15,7 +15,8 @@ from matplotlib.patches import Rectangle  # noqa: E402
 
 from .files import atomic_write, write_text  # noqa: E402
 from .geometry import pose_error  # noqa: E402
-from .simulation import OUTCOMES, Run  # noqa: E402
+from .runlog import Run  # noqa: E402
+from .simulation import OUTCOMES  # noqa: E402
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:

@@ -65,13 +65,13 @@ def latency_in_frames(latency_s: float, camera_rate: float, where: str) -> int:
 
 @dataclass(slots=True)
 class Frame:
-    """One delivered frame: the control step it was taken at and what it measured."""
+    """One image as the servo receives it: the measured pixels, the zoom encoder's reading when it was
+    taken, and the control step it was taken at."""
 
-    k: int
-    p: np.ndarray  #: measured pixels p̃ (n×3); rows of points outside the image are not read
-    p_true: np.ndarray  #: true pixels (n×3): which points are inside the image
-    eps_true: np.ndarray  #: true inverse depths when it was taken (read only by the true-depth ablation)
-    f: float  #: encoder reading f̂ when it was taken
+    p: np.ndarray  #: measured pixels p̃ (n×2 or n×3), a row of NaN for each point not seen
+    f: float  #: the encoder's reading f̂ when it was taken
+    k: int | None = None  #: the servo's control step it was taken at (None: the step it is given at)
+    eps_true: np.ndarray | None = None  #: true inverse depths when it was taken (a simulation's, read only by the true-depth ablation)
 
 
 class Sensor:
@@ -101,13 +101,19 @@ class Sensor:
             measured[:, :2] = np.round(measured[:, :2] / s.quantization) * s.quantization
         return measured
 
-    def deliver(self, k: int, p: np.ndarray, eps_true: np.ndarray, f_read: float) -> Frame | None:
+    def deliver(self, k: int, p: np.ndarray, eps_true: np.ndarray, f_read: float,
+                seen: np.ndarray | None = None) -> Frame | None:
         """At control step k, take a frame if one is due and return the frame delivered now (taken
-        ``latency_frames`` frames earlier), if any. The first frame is delivered at once: the servo
+        ``latency_frames`` frames earlier), if any. ``seen`` masks the points inside the image (None: all
+        are); the others are not measured (NaN rows). The first frame is delivered at once: the servo
         starts on it, with the arm at rest since it was taken."""
         if not self.frame_due(k):
             return None
-        frame = Frame(k, self.measure(p), p, eps_true, f_read)
+        measured = self.measure(p)
+        if seen is not None and not seen.all():
+            measured = measured.copy() if measured is p else measured
+            measured[~seen] = np.nan
+        frame = Frame(measured, f_read, k, eps_true)
         if k == 0:
             return frame
         self.in_flight.append(frame)

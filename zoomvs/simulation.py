@@ -1,6 +1,7 @@
-"""The servo loop: it owns time and logging. One step (SPEC §4–6, DESIGN "data flow"):
+"""The simulation: a :class:`~zoomvs.servo.Servo` driven with a plant, a camera and a sensor; it owns
+time, logging and the judgement of the run. One step (SPEC §4–6, DESIGN "data flow"):
 
-    plant (X_WC, f) ─project─▶ p ─sensor─▶ p̃ ─space─▶ s, Ĵ(ε̂), W ─estimator─▶ ε̂ ─controller─▶ (q̇, ḟ) ─▶ plant
+    plant (X_WC, f) ─project─▶ p ─sensor─▶ p̃ ─servo─▶ (q̇, ḟ) ─▶ plant
 
 Success is judged on the true camera pose (a simulation knows it), never on ‖s̃‖ alone.
 """
@@ -11,6 +12,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 import pinocchio as pin
@@ -21,10 +23,17 @@ from .control import QPError, StepInput
 from .depth import DepthEstimator
 from .errors import ConfigError, GeometryError, TargetLost
 from .geometry import points_in_frame, pose_error
-from .perception import Observation, Perception
+from .perception import Observation
+from .plant import Plant
+from .runlog import Run, RunLog
 from .sensing import Sensing
+from .servo import Controller, Servo
+from .servo import step_input as servo_input
 from .spaces import FeatureSpace, linearize
-from .zoom import UNSEEN, FixedZoom, ZoomRule
+from .zoom import FixedZoom, ZoomRule
+
+if TYPE_CHECKING:
+    from .robot import Robot
 
 LOG_CHUNK = 4096  #: steps of run log allocated at first; the log doubles when full
 MAX_STEPS = 2_000_000  #: control steps a run may take (t_max / dt): its log then needs about 2 GB
@@ -130,16 +139,15 @@ class RemainingMotion:
 
 @dataclass
 class Scenario:
-    """Everything one run needs. ``make_estimator`` and ``make_plant`` build fresh objects per run; the
-    plant has X_WC, f, camera_jacobian() and step(q̇, f_next, dt) (and q for an arm)."""
+    """Everything one run needs. ``make_estimator`` and ``make_plant`` build fresh objects per run."""
 
     name: str
     points_W: np.ndarray
     camera: ZoomCamera
     space: FeatureSpace
-    controller: object  #: has command(StepInput) -> Command and a name
-    make_estimator: object  #: () -> DepthEstimator
-    make_plant: object  #: () -> plant
+    controller: Controller
+    make_estimator: Callable[[], DepthEstimator]
+    make_plant: Callable[[], Plant]
     zoom: ZoomRule | FixedZoom  #: the zoom policy and its visibility margins (zoom.margins: δ_min, δ_max), the one definition of them
     X_start: np.ndarray
     f_start: float
@@ -151,7 +159,7 @@ class Scenario:
     report_time: float = 22.0  #: s, the paper's stated run time: the state there is reported too
     description: str = ""
     settings: dict | None = None  #: the validated experiment configuration, if built from a file
-    robot: object = None  #: the arm's Robot, None for a free camera
+    robot: Robot | None = None  #: the arm's Robot, None for a free camera
     estimator: str = ""  #: name of the depth estimator make_estimator builds
     sensing: Sensing = field(default_factory=Sensing)  #: what the controller measures of the image and the lens
     camera_model: ZoomCamera | None = None  #: the controller's K̂(f) if it differs from the camera (calibration error)
@@ -179,265 +187,155 @@ class Scenario:
         return (self.camera_model or self.camera).intrinsics(self.f_goal_reading)
 
 
-@dataclass
-class RunLog:
-    """Per-step record of one run (arrays of equal length k)."""
-
-    t: np.ndarray
-    X_WC: np.ndarray  #: (k, 4, 4)
-    f: np.ndarray
-    f_rate: np.ndarray
-    p: np.ndarray  #: (k, n, 2) pixels
-    s_tilde: np.ndarray  #: (k, m)
-    eps_hat: np.ndarray  #: (k, n)
-    eps_true: np.ndarray  #: (k, n)
-    twist: np.ndarray  #: (k, 6) camera twist (v, ω) over each step: J_cam v̄ for an arm (encoders), else commanded
-    delta: np.ndarray  #: (k,) δ in px
-    gradient: np.ndarray  #: (k,) ‖Ĵᵀ s̃‖
-    q: np.ndarray  #: (k, nq) joint positions (nq = 0 for a free camera)
-    qdot: np.ndarray  #: (k, nv) commanded velocities
-    v: np.ndarray  #: (k, nv) mean joint velocities over each step, read from the joint positions (= qdot for a velocity plant)
-    slack: np.ndarray  #: (k,) visibility slack σ of the QP (0 for other controllers)
-    solve_time: np.ndarray  #: (k,) QP solve time (s)
-    active_rows: np.ndarray  #: (k,) active visibility rows
-    limits_active: np.ndarray  #: (k,) active joint bounds
-    zoom_limited: np.ndarray  #: (k,) 1 where the zoom rate sits on a lens or zoom-rate bound
-    solver_failures: np.ndarray  #: (k,) solvers that failed before one answered
-
-    @classmethod
-    def allocate(cls, steps: int, n: int, m: int, nq: int, nv: int) -> "RunLog":
-        z = np.zeros
-        return cls(z(steps), z((steps, 4, 4)), z(steps), z(steps), z((steps, n, 2)), z((steps, m)),
-                   z((steps, n)), z((steps, n)), z((steps, 6)), z(steps), z(steps), z((steps, nq)),
-                   z((steps, nv)), z((steps, nv)), z(steps), z(steps), z(steps), z(steps), z(steps), z(steps))
-
-    @property
-    def capacity(self) -> int:
-        return len(self.t)
-
-    def grown(self, capacity: int) -> "RunLog":
-        """A copy with room for ``capacity`` steps (the rows so far kept): a run's log grows in chunks, so
-        its memory follows the steps it ran, not its time limit."""
-        return RunLog(**{name: np.concatenate([value, np.zeros((capacity - len(value), *value.shape[1:]))])
-                         for name, value in vars(self).items()})
-
-    def trimmed(self, k: int) -> "RunLog":
-        return RunLog(**{name: value[:k] for name, value in vars(self).items()})
-
-    @property
-    def error_norm(self) -> np.ndarray:
-        """‖s̃‖ per step; NaN pads the rows of fewer features, and a row without features (the target
-        lost) is NaN."""
-        norm = np.sqrt(np.nansum(self.s_tilde ** 2, axis=1))
-        return np.where(np.isnan(self.s_tilde).all(axis=1), np.nan, norm) if self.s_tilde.shape[1] else norm
-
-
-@dataclass
-class Run:
-    scenario: Scenario
-    log: RunLog
-    p_star: np.ndarray
-    outcome: str
-    message: str
-    wall_time: float
-    events: list[str] = field(default_factory=list)  #: changes of the points in view (and of the references)
-
-    @property
-    def success(self) -> bool:
-        return self.outcome == "converged"
-
-
-def observe(sc: Scenario, plant, s_star: np.ndarray) -> Observation:
-    """The exact observation (no sensing effects) at the plant's camera pose and focal length, with the
-    desired features s*; raises GeometryError if a point is behind the camera."""
-    P_C = points_in_frame(plant.X_WC, sc.points_W)
+def observe(sc: Scenario, plant: Plant, s_star: np.ndarray) -> Observation:
+    """The exact observation (no sensing effects, every point in view) at the plant's camera pose and
+    focal length, with the desired features s*; raises GeometryError if a point is behind the camera."""
     K = sc.camera.intrinsics(plant.f)
-    p = sc.camera.project(P_C, plant.f, K)
-    return Observation(P_C, p, linearize(sc.space, p, K, plant.f), 1.0 / P_C[:, 2], p, plant.f, sc.space, s_star)
+    p = sc.camera.project(points_in_frame(plant.X_WC, sc.points_W), plant.f, K)
+    return Observation(p=p, lin=linearize(sc.space, p, K, plant.f), f=plant.f, space=sc.space, s_star=s_star)
 
 
-def step_input(sc: Scenario, plant, obs: Observation, s_tilde: np.ndarray, eps_hat: np.ndarray,
+def step_input(sc: Scenario, plant: Plant, obs: Observation, s_tilde: np.ndarray, eps_hat: np.ndarray,
                t: float = math.inf) -> StepInput:
-    """The controller's input for an observation and a depth estimate (of every point), ``t`` s after the
-    servo started. δ is the points' margin, or UNSEEN while a point is out of view (the zoom policy then
-    zooms out)."""
-    J_p = obs.lin.pixel_jacobian(eps_hat if obs.points is None else eps_hat[obs.points])
-    delta = sc.camera.border_distance(obs.p) if obs.points is None else UNSEEN
-    J_s, s_f = obs.lin.ds_dp @ J_p, obs.lin.s_f
-    f_home = sc.f_goal_reading if obs.space.needs_desired_zoom(s_tilde) else None
-    weights = obs.space.task_weights(s_tilde)
-    if weights is not None:  # the task's metric G: the controllers track G ṡ = −λ G s̃
-        s_tilde, J_s, s_f = weights * s_tilde, weights[:, None] * J_s, weights * s_f
-    return StepInput(s_tilde, J_s, s_f, J_p, obs.p, obs.lin.d, plant.camera_jacobian(),
-                     getattr(plant, "q", None), obs.f, delta, sc.dt, t, f_home)
+    """The scenario's controller input at a plant's state (:func:`zoomvs.servo.step_input`)."""
+    return servo_input(obs, s_tilde, eps_hat, plant.camera_jacobian(), getattr(plant, "q", None),
+                       sc.camera_model or sc.camera, sc.dt, sc.f_goal_reading, t)
 
 
-def simulate(sc: Scenario, on_step=None) -> Run:
-    """Run one scenario to convergence, stall, failure or its time limit. ``on_step(k, plant, p)`` is
-    called after every control step (a live view paces and draws from it). With too few points in view
-    to servo, the camera is held still while the zoom zooms out (at ρ_unseen within the rate limit);
-    at the lens's widest that is the outcome target-lost."""
-    space, tol = sc.space, sc.tolerances
-    p_star = sc.desired_image()
-    space.validate(p_star, "desired")
-    s_star = space.features(p_star, sc.desired_intrinsics())
-    plant = sc.make_plant()
-    estimator: DepthEstimator = sc.make_estimator()
-    noisy = sc.sensing.noisy
-    q = getattr(plant, "q", None)
+def simulate(sc: Scenario, on_step: Callable[[int, Plant, np.ndarray], None] | None = None) -> Run:
+    """Run one scenario to convergence, stall, failure or its time limit: a :class:`~zoomvs.servo.Servo`
+    driven with the scenario's plant, camera and sensor. Each step: project the target with the true
+    camera, log the true state, let the sensor deliver its frame, step the servo, judge (the stop and
+    stall tests of :class:`StopTest`), move the plant. ``on_step(k, plant, p)`` is called after every
+    control step that servoed (a live view paces and draws from it). With too few points in view to
+    servo, the servo holds the camera while the zoom zooms out; at the lens's widest that is the outcome
+    target-lost."""
     dt, n = sc.dt, len(sc.points_W)
+    sc.space.validate(sc.desired_image(), "desired")
+    plant = sc.make_plant()
+    servo = Servo.from_scenario(sc, plant.camera_jacobian() if sc.robot is None else None)
+    sensor = sc.sensing.sensor(dt)
+    arm = getattr(plant, "q", None) is not None
     steps = sc.steps
-    log = RunLog.allocate(min(steps, LOG_CHUNK), n, len(s_star), 0 if q is None else len(q), plant.nv)
-    best = np.empty(log.capacity)  # best ‖s̃‖ so far, for the stall test
-    best_motion = np.empty(log.capacity)  # best size of the estimated remaining motion Ĵ⁺s̃ so far, likewise
-    window = max(1, int(round(tol.stall_window / dt)))
-    stride = max(1, window // 50)  # Ĵ⁺s̃ is sampled 50 times per stall window until ‖s̃‖ < tol.features, then every step
+    log = RunLog.allocate(min(steps, LOG_CHUNK), n, len(servo.s_star), len(plant.q) if arm else 0, plant.nv)
+    judge = None if sc.sensing.noisy else StopTest(sc, steps)  # under noise ‖s̃‖ has a floor: the run goes to
+    # its time limit, then its steady state is judged
     outcome, message = "timeout", f"time limit {sc.t_max:g} s reached"
-    reducible = 1.0  # of the latest Ĵ⁺s̃ evaluation, for the stall test
-    unseen_before = False  # a point was out of view at the step before
-    waiting = False  # too few points in view at the step before: the servo waited for the zoom
-    k_servo = 0  # the step at which the servo started or resumed (its gain starts smoothly from there)
-    perception = Perception(sc, estimator, s_star)
-    space_in_view, k_view = space, 0
-    f_min, f_max = sc.camera.f_range
-    f_scale = sc.sensing.f_scale
     start = time.perf_counter()
     k = 0
     for k in range(steps):
         if k == log.capacity:
             log = log.grown(min(steps, 2 * k))
-            best = np.concatenate([best, np.empty(log.capacity - k)])
-            best_motion = np.concatenate([best_motion, np.empty(log.capacity - k)])
-        f = plant.f
+        q = plant.q if arm else None
+        P_C = points_in_frame(plant.X_WC, sc.points_W)
         try:
-            obs = perception.view(k, plant, log.twist, log.f_rate)
-        except TargetLost as exc:
-            _log_unseen_state(log, k, sc, plant, estimator.eps)
-            f_wider = _zoom_out(sc, plant.f)
-            if f_wider is None:
-                outcome, message = "target-lost", str(exc)
-                if isinstance(sc.zoom, ZoomRule) and sc.zoom.rho_unseen > 0:
-                    message += f"; the lens is at its widest ({f_min * 1e3:g} mm)"
-                break
-            if not waiting:  # the servo cannot run on too few points: it waits for the zoom-out
-                perception.events.append(f"{exc}: the servo waits while the zoom zooms out at "
-                                         f"{(plant.f - f_wider) / dt * 1e3:.3g} mm/s")
-            waiting, unseen_before, space_in_view = True, True, None  # the stall test starts afresh after the wait
-            perception.lost(k)
-            log.f_rate[k] = (f_wider - plant.f) / dt
-            plant.step(np.zeros(plant.nv), f_wider, dt)
-            if q is not None:
-                log.v[k] = pin.difference(plant.model, log.q[k], plant.q) / dt
-                log.twist[k] = plant.camera_jacobian() @ log.v[k]
-            continue
+            p_true = sc.camera.project(P_C, plant.f)
         except GeometryError as exc:
             outcome, message = "behind-camera", f"t = {k * dt:.2f} s: {exc}"
             break
-        if waiting:
-            waiting, k_servo = False, k
-        lin, eps_true, eps_hat = obs.lin, obs.eps_true, estimator.eps
-        s_tilde = obs.space.error(lin.s, obs.s_star)
-        inp = step_input(sc, plant, obs, s_tilde, eps_hat, (k - k_servo) * dt)
+        eps_true = 1.0 / P_C[:, 2]
+        log.record(k, t=k * dt, X_WC=plant.X_WC, f=plant.f, p=p_true[:, :2], eps_true=eps_true,
+                   delta=sc.camera.border_distance(p_true))
+        if arm:
+            log.q[k] = q
+        f_read = sensor.read_focal_length(plant.f)
+        frame = sensor.deliver(k, p_true, eps_true, f_read, sc.camera.inside(p_true))
+        J_cam = plant.camera_jacobian()
         try:
-            cmd = sc.controller.command(inp)
+            cmd = servo.step(frame, f_read, q, J_cam)
+        except TargetLost as exc:
+            log.record(k, eps_hat=servo.estimator.eps, s_tilde=())
+            outcome, message = "target-lost", str(exc)
+            break
         except QPError as exc:
             outcome, message = "solver-failure", f"t = {k * dt:.2f} s: {exc}"
             break
-        twist = inp.J_cam @ cmd.qdot
-        J, s_task, delta, q = inp.J_s, inp.s_tilde, inp.delta, inp.q  # the task: G s̃ and G Ĵ
-        if delta == UNSEEN and not unseen_before:
-            perception.events.append(_zoom_out_event(k * dt, n - len(obs.points), cmd.f_rate, f, sc))
-        unseen_before = delta == UNSEEN
-
-        err = math.sqrt(s_tilde @ s_tilde)
-        gradient = J.T @ s_task
-        log.t[k], log.X_WC[k], log.f[k], log.f_rate[k] = k * dt, plant.X_WC, f, cmd.f_rate
-        log.p[k], log.eps_hat[k], log.eps_true[k] = obs.p_true[:, :2], eps_hat, eps_true
-        log.s_tilde[k, :len(s_tilde)], log.s_tilde[k, len(s_tilde):] = s_tilde, np.nan  # fewer features with points out of view
-        log.twist[k], log.gradient[k] = twist, math.sqrt(gradient @ gradient)
-        log.delta[k] = delta if obs.p_true is obs.p else sc.camera.border_distance(obs.p_true)
-        if q is not None:
-            log.q[k] = q
-        log.qdot[k], log.v[k], log.slack[k], log.solve_time[k] = cmd.qdot, cmd.qdot, cmd.slack, cmd.solve_time
-        log.active_rows[k], log.limits_active[k], log.solver_failures[k] = cmd.active_rows, cmd.limits_active, cmd.solver_failures
-        log.zoom_limited[k] = cmd.zoom_limited
-        if obs.space is not space_in_view:  # other features: the stall test starts afresh
-            space_in_view, k_view = obs.space, k
-        best[k] = err if k == k_view else min(err, best[k - 1])
-        if not noisy:  # under noise ‖s̃‖ has a floor: the run goes to its time limit, then its steady state is judged
-            if err < tol.features or (k - k_view) % stride == 0:  # the stop test (see Tolerances)
-                motion = RemainingMotion.of(J, s_task, tol)
-                best_motion[k] = motion.size if k == k_view else min(motion.size, best_motion[k - 1])
-                reducible = motion.reducible
-                if err < tol.features and motion.size < tol.stop_fraction:
-                    verdict = _judge_pose(plant.X_WC, sc.X_goal, tol, k * dt, motion)
-                    if verdict is not None:  # None: Ĵ underestimated a seen error, the servo goes on
-                        outcome, message = verdict
-                        break
-            else:
-                best_motion[k] = best_motion[k - 1]
-            if (k - k_view >= window and best[k] > 0.99 * best[k - window]
-                    and (reducible < 0.5 or best_motion[k] > 0.99 * best_motion[k - window])):
-                outcome = "stall"
-                why = (f"and only {reducible:.0%} of it (‖P s̃‖, P the projector on Ĵ's range) is a part some camera "
-                       f"motion reduces"
-                       if reducible < 0.5 else f"nor has the estimated remaining motion ({best_motion[k]:.3g} × the "
-                       f"pose tolerance)")
-                message = (f"t = {k * dt:.2f} s: ‖s̃‖ = {err:.3g} has not improved by 1 % in {tol.stall_window:g} s, "
-                           f"{why} (‖Ĵᵀs̃‖ = {log.gradient[k]:.3g})")
+        except GeometryError as exc:
+            outcome, message = "behind-camera", f"t = {k * dt:.2f} s: {exc}"
+            break
+        log.f_rate[k] = cmd.f_rate
+        if cmd.waiting:  # the true state, no features (s̃ is NaN) and no camera motion
+            log.record(k, eps_hat=servo.estimator.eps, s_tilde=())
+            if judge is not None:
+                judge.restart()
+        else:
+            state = servo.state
+            inp = state.input
+            gradient = inp.J_s.T @ inp.s_tilde
+            log.record(k, s_tilde=state.s_tilde, eps_hat=state.eps_hat, twist=J_cam @ cmd.qdot,
+                       gradient=math.sqrt(gradient @ gradient), qdot=cmd.qdot, v=cmd.qdot, slack=cmd.slack,
+                       solve_time=cmd.solve_time, active_rows=cmd.active_rows, limits_active=cmd.limits_active,
+                       solver_failures=cmd.solver_failures, zoom_limited=cmd.zoom_limited)
+            verdict = None if judge is None else judge.verdict(k, state, plant.X_WC, log.gradient[k])
+            if verdict is not None:
+                outcome, message = verdict
                 break
-        if on_step is not None:
-            on_step(k, plant, obs.p_true)
-        perception.advance(k, obs, inp.J_p, twist, cmd.f_rate / obs.f)
+            if on_step is not None:
+                on_step(k, plant, p_true)
         # the lens is driven to the encoder reading f̂ + ḟ dt, which is the true f = (f̂ + ḟ dt) / c_f
-        f_next = (obs.f + cmd.f_rate * dt) / f_scale
-        plant.step(cmd.qdot, min(max(f_next, f_min), f_max), dt)
-        if q is not None:  # what the arm did (a torque plant lags its command): the depth estimator reads this twist
+        plant.step(cmd.qdot, (f_read + cmd.f_rate * dt) / sc.sensing.f_scale, dt)
+        if arm:  # what the arm did (a torque plant lags its command)
             log.v[k] = pin.difference(plant.model, q, plant.q) / dt
-            log.twist[k] = inp.J_cam @ log.v[k]
+            log.twist[k] = J_cam @ log.v[k]
     wall = time.perf_counter() - start
     last = k if outcome in ("behind-camera", "solver-failure") else k + 1  # step k was not logged
     log = log.trimmed(last)
-    if noisy and outcome == "timeout":
+    if sc.sensing.noisy and outcome == "timeout":
         outcome, message = _judge_steady(log, sc)
-    return Run(sc, log, p_star[:, :2], outcome, message, wall, perception.events)
+    return Run(scenario=sc, log=log, p_star=sc.desired_image()[:, :2], outcome=outcome, message=message,
+               wall_time=wall, events=servo.events)
 
 
-def _at_widest(sc: Scenario, f: float) -> bool:
-    """Whether the lens is at its widest (f at f_min, to rounding): no zoom-out is left."""
-    return f <= sc.camera.f_range[0] * (1 + 1e-9)
+class StopTest:
+    """The stop and stall tests of a noise-free run (see :class:`Tolerances`), fed the servo's state at
+    each step that servoed. Both start afresh when the features change (another visible subset) and
+    after a wait for the zoom-out."""
 
+    def __init__(self, sc: Scenario, steps: int) -> None:
+        self.tol, self.dt, self.X_goal = sc.tolerances, sc.dt, sc.X_goal
+        self.best = np.empty(steps)  # best ‖s̃‖ so far
+        self.best_motion = np.empty(steps)  # best size of the estimated remaining motion Ĵ⁺s̃ so far
+        self.window = max(1, int(round(self.tol.stall_window / sc.dt)))
+        self.stride = max(1, self.window // 50)  # Ĵ⁺s̃ is sampled 50 times per stall window until ‖s̃‖ <
+        # tol.features, then every step
+        self.reducible = 1.0  # of the latest Ĵ⁺s̃ evaluation
+        self.space, self.k_view = sc.space, 0  # the features judged, and the step they began
 
-def _zoom_out(sc: Scenario, f: float) -> float | None:
-    """The next focal length of a zoom-out at the zoom rule's ρ_unseen within the lens's rate limit, or
-    None if the policy does not zoom out for points out of view or the lens is at its widest."""
-    if not isinstance(sc.zoom, ZoomRule) or sc.zoom.rho_unseen == 0 or _at_widest(sc, f):
+    def restart(self) -> None:
+        """The servo waited: the tests start afresh at its next step."""
+        self.space = None
+
+    def verdict(self, k: int, state, X_WC: np.ndarray, gradient: float) -> tuple[str, str] | None:
+        """(outcome, message) if the run ends at step k (converged, pose-mismatch or stall), else None."""
+        tol, best, best_motion = self.tol, self.best, self.best_motion
+        J, s_task = state.input.J_s, state.input.s_tilde  # the task: G Ĵ and G s̃
+        err = math.sqrt(state.s_tilde @ state.s_tilde)
+        if state.observation.space is not self.space:  # other features: the tests start afresh
+            self.space, self.k_view = state.observation.space, k
+        k_view = self.k_view
+        best[k] = err if k == k_view else min(err, best[k - 1])
+        if err < tol.features or (k - k_view) % self.stride == 0:
+            motion = RemainingMotion.of(J, s_task, tol)
+            best_motion[k] = motion.size if k == k_view else min(motion.size, best_motion[k - 1])
+            self.reducible = motion.reducible
+            if err < tol.features and motion.size < tol.stop_fraction:
+                verdict = _judge_pose(X_WC, self.X_goal, tol, k * self.dt, motion)
+                if verdict is not None:  # None: Ĵ underestimated a seen error, the servo goes on
+                    return verdict
+        else:
+            best_motion[k] = best_motion[k - 1]
+        w = self.window
+        if (k - k_view >= w and best[k] > 0.99 * best[k - w]
+                and (self.reducible < 0.5 or best_motion[k] > 0.99 * best_motion[k - w])):
+            return "stall", _stall_message(k * self.dt, err, tol, self.reducible, best_motion[k], gradient)
         return None
-    return max(f * math.exp(-sc.zoom.rho_unseen * sc.dt), f - sc.f_rate_max * sc.dt, sc.camera.f_range[0])
 
 
-def _zoom_out_event(t: float, unseen: int, f_rate: float, f: float, sc: Scenario) -> str:
-    """The run event at the step a point leaves the view: what the zoom does about it."""
-    what = f"t = {t:.2f} s: {unseen} point{'s' if unseen > 1 else ''} out of view"
-    them = "them" if unseen > 1 else "it"
-    if f_rate < 0:
-        return f"{what}: zooming out at {-f_rate * 1e3:.3g} mm/s until every point is back"
-    if _at_widest(sc, f):
-        return (f"{what}: the lens is at its widest ({sc.camera.f_range[0] * 1e3:g} mm), only the camera's motion "
-                f"can bring {them} back")
-    return f"{what}: the zoom policy holds f ({sc.zoom.name})"
-
-
-def _log_unseen_state(log: RunLog, k: int, sc: Scenario, plant, eps_hat: np.ndarray) -> None:
-    """Log step k, at which too few points are in view to servo: the true state (pose, f, pixels, δ,
-    depths, joints), no features (s̃ is NaN) and no camera motion."""
-    P_C = points_in_frame(plant.X_WC, sc.points_W)
-    p = sc.camera.project(P_C, plant.f)
-    log.t[k], log.X_WC[k], log.f[k], log.p[k] = k * sc.dt, plant.X_WC, plant.f, p[:, :2]
-    log.eps_hat[k], log.eps_true[k], log.s_tilde[k] = eps_hat, 1.0 / P_C[:, 2], np.nan
-    log.delta[k] = sc.camera.border_distance(p)
-    if log.q.shape[1]:
-        log.q[k] = plant.q
+def _stall_message(t: float, err: float, tol: Tolerances, reducible: float, motion: float, gradient: float) -> str:
+    why = (f"and only {reducible:.0%} of it (‖P s̃‖, P the projector on Ĵ's range) is a part some camera motion reduces"
+           if reducible < 0.5 else f"nor has the estimated remaining motion ({motion:.3g} × the pose tolerance)")
+    return (f"t = {t:.2f} s: ‖s̃‖ = {err:.3g} has not improved by 1 % in {tol.stall_window:g} s, {why} "
+            f"(‖Ĵᵀs̃‖ = {gradient:.3g})")
 
 
 def steady_error(log: RunLog, X_goal: np.ndarray, window: float, dt: float) -> tuple[float, float]:
