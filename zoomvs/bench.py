@@ -59,9 +59,10 @@ class ControlStep:
     observes (features and Jacobians), updates the depth estimate and runs the controller (for the QP:
     assembly and solve), as a run's step does; the rates the depth update reads are those of the previous
     call (none at k = 0). With ``split`` the QP's stage 1 is also built on its own first, to time the
-    assembly apart (the solve builds it again). Returns the clock readings t0…t5 (t0 before the plant,
-    t1 after it, t2 after the features, t3 after the depth update, t4 after the controller's input and,
-    with ``split``, the separate build, t5 after the controller), the controller's input and, for a QP,
+    assembly apart (the solve builds it again). Returns the clock readings (t0 before the plant, t1 after
+    it, t2 after the features, t3 after the depth update, t_in after the controller's input, t4 after the
+    separate build (= t_in without ``split``), t5 after the controller's command, the QP's decoded with
+    its diagnostics as in a run), the controller's input and, for a QP,
     the problem of its stage 1."""
 
     def __init__(self, experiment: str):
@@ -95,21 +96,21 @@ class ControlStep:
         eps = self.estimator.update(depth_obs)
         t3 = clock()
         inp = step_input(sc, plant, obs, s_tilde, eps)
+        t_in = clock()
         problem = None
         if self.is_qp:
             if split:
                 sc.controller.build(inp)
             t4 = clock()
             problem, x = sc.controller.solve(inp)[:2]  # builds stage 1 (again, with split), then solves both stages
-            t5 = clock()
             cmd = sc.controller.decode(x, inp, problem)
         else:
-            t4 = t3
+            t4 = t_in
             cmd = sc.controller.command(inp)
-            t5 = clock()
+        t5 = clock()
         twist = inp.J_cam @ cmd.qdot
         self.prev = (obs.lin.s, obs.lin.regressor(twist[:3]), obs.lin.J_R @ twist[3:] + obs.lin.s_f * cmd.f_rate)
-        return (t0, t1, t2, t3, t4, t5), inp, problem
+        return (t0, t1, t2, t3, t_in, t4, t5), inp, problem
 
 
 def time_control_step(experiment: str, steps: int = 5000) -> tuple[dict[str, np.ndarray], list, dict[str, np.ndarray], tuple[int, int]]:
@@ -127,7 +128,7 @@ def time_control_step(experiment: str, steps: int = 5000) -> tuple[dict[str, np.
     problems, clock = [], time.perf_counter
     decoupled = sampled = 0
     for i in range(steps):
-        (t0, t1, t2, t3, t4, t5), inp, problem = replay.step(i % len(replay), split=True)
+        (t0, t1, t2, t3, t_in, t4, t5), inp, problem = replay.step(i % len(replay), split=True)
         if is_qp:
             if i % 10 == 0:
                 problems.append(problem)
@@ -141,14 +142,14 @@ def time_control_step(experiment: str, steps: int = 5000) -> tuple[dict[str, np.
                 forms[label](inp)
                 form_samples[label][i] = clock() - start
         parts["kinematics"][i] = t1 - t0
-        parts["features+jacobians"][i] = t2 - t1 + (t4 - t3 if not is_qp else 0.0)
+        parts["features+jacobians"][i] = (t2 - t1) + (t_in - t3)  # with the controller's input (Ĵ, J_p, δ)
         parts["depth update"][i] = t3 - t2
         if is_qp:
-            parts["qp assembly"][i] = t4 - t3  # stage 1's build
-            parts["qp solve"][i] = t5 - t4  # the controller's whole solve: stage 1's build, stage 1, stage 2
+            parts["qp assembly"][i] = t4 - t_in  # stage 1's build
+            parts["qp solve"][i] = t5 - t4  # the controller's whole command: stage 1's build, both stages, decode
         else:
-            parts["control law"][i] = t5 - t3
-        parts["whole step"][i] = (t5 - t0) - (t4 - t3 if is_qp else 0.0)  # with one build, as in a run
+            parts["control law"][i] = t5 - t4
+        parts["whole step"][i] = (t5 - t0) - (t4 - t_in)  # with one build, as in a run
     return parts, problems, form_samples, (decoupled, sampled)
 
 
@@ -317,7 +318,7 @@ def bench_against(target: str, anchor: str, steps: int = 5000, rounds: int = 30,
 
     def zoomvs_step(k: int) -> float:
         t = replay.step(k)[0]
-        return t[5] - t[0]
+        return t[-1] - t[0]
 
     def anchor_step(k: int) -> float:
         if k == 0:

@@ -118,7 +118,7 @@ class AdaptiveDepth(DepthEstimator):
         rhs += self.eps
         A = W.T.dot(W)
         A *= dt * self.gamma2
-        A.reshape(-1)[::len(A) + 1] += 1.0  # I + dt γ2 W̄ᵀW̄, symmetric positive definite
+        A += np.eye(len(A))  # I + dt γ2 W̄ᵀW̄, symmetric positive definite
         _, eps, info = lapack.dposv(A, rhs, overwrite_a=True, overwrite_b=True)
         if info != 0:  # pragma: no cover - I + (PSD) is always SPD
             raise np.linalg.LinAlgError(f"adaptive depth: Cholesky solve failed (info {info})")
@@ -183,7 +183,7 @@ class DepthFilter(DepthEstimator):
             self._open(obs.ds_dp)
             return self.eps
         W, dt = obs.regressor, obs.dt
-        self.P[np.diag_indices_from(self.P)] += (self.drift * self.eps) ** 2 * dt  # P ← P + q² diag(ε̂²) dt
+        self.P += np.diag((self.drift * self.eps) ** 2 * dt)  # P ← P + q² diag(ε̂²) dt
         change = (obs.s_rate - obs.known_rate) * dt
         self.Phi, self.change = (W * dt, change) if self.Phi is None else (self.Phi + W * dt, self.change + change)
         noise = self.noise0 + self.sigma ** 2 * np.sum(obs.ds_dp ** 2)  # E‖e‖² = m ρ²
@@ -193,7 +193,7 @@ class DepthFilter(DepthEstimator):
         Phi, m = self.Phi, len(predicted)
         PhiP = Phi.dot(self.P)
         S = PhiP.dot(Phi.T)
-        S[np.diag_indices_from(S)] += noise / m  # S = Φ P Φᵀ + ρ² I
+        S += np.eye(m) * (noise / m)  # S = Φ P Φᵀ + ρ² I
         L = cholesky(S, lower=True)  # S = L Lᵀ, symmetric positive definite
         B = solve_triangular(L, PhiP, lower=True)  # L⁻¹ Φ P: P Φᵀ S⁻¹ Φ P = Bᵀ B
         eps = self.eps + B.T.dot(solve_triangular(L, self.change - predicted, lower=True))

@@ -164,8 +164,10 @@ class Perception:
             self.estimator.update(DepthObservation(s_tilde=s_tilde, eps_true=view.eps_true, ds_dp=lin.ds_dp))
             return
         span = slice(before.k, view.k)
-        dt = (view.k - before.k) * self.dt
-        v, f_rate = twists[span].mean(axis=0), f_rates[span].mean()
+        frames = view.k - before.k
+        dt = frames * self.dt
+        # the mean twist and zoom rate over the frames (np.mean's sum and division, without its overhead)
+        v, f_rate = np.add.reduce(twists[span]) / frames, np.add.reduce(f_rates[span]) / frames
         W = before.lin.regressor(v[:3])
         if view.points is not None:  # columns of the points not seen are zero: their depths keep their estimates
             W_all = np.zeros((len(W), len(self.p_star)))
