@@ -79,8 +79,9 @@ class Perception:
         n = len(p_star)
         self.model, self.estimator, self.dt = model, estimator, dt  #: model: K̂(f), what the servo believes the camera is
         self.p_star, self.K_star = p_star, K_star  #: the desired image (n×3) and K̂(f̂*) it was taken with
+        self.every_point = tuple(range(n))  #: the key of the full set of points
         self.subsets: dict[tuple[int, ...], tuple[FeatureSpace, np.ndarray]] = {
-            tuple(range(n)): (space, space.features(p_star, K_star))}
+            self.every_point: (space, space.features(p_star, K_star))}
         self.events: list[str] = []  #: changes of the visible subset and of the references, with their times
         self.last: FrameView | None = None  #: the newest delivered frame
         #: k -> M_k = Σ_{i<k} ṗ̂_i dt, the predicted pixel motion since the start (predict only), kept from
@@ -90,7 +91,7 @@ class Perception:
     @property
     def s_star(self) -> np.ndarray:
         """The desired features of every point."""
-        return self.subsets[tuple(range(len(self.p_star)))][1]
+        return self.subsets[self.every_point][1]
 
     def view(self, k: int, frame: Frame | None, f_read: float, twists: np.ndarray, f_rates: np.ndarray) -> Observation:
         """The servo's :class:`Observation` at step k, given the frame delivered at k (None: none) and
@@ -135,13 +136,13 @@ class Perception:
     def _frame_view(self, frame: Frame, k: int) -> FrameView:
         """Features of a frame's visible points; raises TargetLost if too few are visible."""
         p_all = homogeneous(frame.p)
-        inside = ~np.isnan(p_all[:, :2]).any(axis=1)
-        points = None if inside.all() else np.flatnonzero(inside)
-        key = tuple(np.flatnonzero(inside).tolist())
+        seen = ~np.isnan(p_all[:, :2]).any(axis=1)
+        points = None if seen.all() else np.flatnonzero(seen)
+        key = self.every_point if points is None else tuple(points.tolist())
         if key not in self.subsets:
             in_use = None if self.last is None else self.last.references
             try:
-                space = restrict(self.subsets[tuple(range(len(self.p_star)))][0], points, self.p_star, p_all, in_use)
+                space = restrict(self.subsets[self.every_point][0], points, self.p_star, p_all, in_use)
             except GeometryError as exc:
                 raise TargetLost(f"t = {k * self.dt:.2f} s: {exc}") from None
             self.subsets[key] = (space, space.features(self.p_star[points], self.K_star))
