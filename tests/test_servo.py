@@ -30,7 +30,8 @@ def _converged(sc, X_WC) -> bool:
 def test_a_hand_written_free_camera_loop_converges_as_simulate_does():
     sc = load_experiment("paper-sim2").scenario
     J_cam = sc.make_plant().camera_jacobian()  # the paper's 4 DOF: (v_x, v_y, v_z, ω_z)
-    servo = Servo.from_scenario(sc, J_cam)
+    servo = Servo.from_scenario(sc)  # the plant's J_cam by default
+    assert servo.nv == 4
     X, f = sc.X_start.copy(), sc.f_start
     for k in range(int(40 / sc.dt)):
         cmd = servo.step(Frame(_pixels(sc, X, f), f), f)
@@ -100,3 +101,10 @@ def test_an_arm_servo_needs_the_joint_positions():
     servo = Servo.from_scenario(sc)
     with pytest.raises(ValueError, match="an arm's servo needs its joint positions q"):
         servo.step(Frame(_pixels(sc, sc.X_start, sc.f_start), sc.f_start), sc.f_start)
+
+
+def test_a_frame_of_the_wrong_shape_is_refused_with_its_shape():
+    sc = load_experiment("paper-sim2").scenario
+    servo = Servo.from_scenario(sc)
+    with pytest.raises(ValueError, match=r"frame: pixels of shape \(11, 2\); expected \(12, 2\), a row per target point"):
+        servo.step(Frame(_pixels(sc, sc.X_start, sc.f_start)[:11], sc.f_start), sc.f_start)

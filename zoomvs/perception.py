@@ -67,7 +67,7 @@ class FrameView:
 def homogeneous(p: np.ndarray) -> np.ndarray:
     """Pixels (n×2 or n×3) as homogeneous rows (u, v, 1), as floats."""
     p = np.asarray(p, dtype=float)
-    return p if p.shape[1] == 3 else np.hstack([p, np.ones((len(p), 1))])
+    return np.hstack([p, np.ones((len(p), 1))]) if p.ndim == 2 and p.shape[1] == 2 else p
 
 
 class Perception:
@@ -136,6 +136,9 @@ class Perception:
     def _frame_view(self, frame: Frame, k: int) -> FrameView:
         """Features of a frame's visible points; raises TargetLost if too few are visible."""
         p_all = homogeneous(frame.p)
+        if p_all.shape != (len(self.p_star), 3):
+            raise ValueError(f"frame: pixels of shape {np.shape(frame.p)}; expected ({len(self.p_star)}, 2), a row per "
+                             f"target point (NaN: not seen)")
         seen = ~np.isnan(p_all[:, :2]).any(axis=1)
         points = None if seen.all() else np.flatnonzero(seen)
         key = self.every_point if points is None else tuple(points.tolist())

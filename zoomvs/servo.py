@@ -108,9 +108,12 @@ class Servo:
 
     @classmethod
     def from_scenario(cls, sc: Scenario, J_cam: np.ndarray | None = None) -> Servo:
-        """The servo of a scenario (a fresh depth estimator); ``J_cam`` is the free camera's Jacobian
-        (the plant's, all six twist components if not given)."""
-        jacobian = sc.robot if sc.robot is not None else (np.eye(6) if J_cam is None else J_cam)
+        """The servo of a scenario (a fresh depth estimator); for a free camera ``J_cam`` is its Jacobian
+        (by default its plant's: the twist components its ``dofs`` command)."""
+        if sc.robot is not None:
+            jacobian = sc.robot
+        else:
+            jacobian = sc.make_plant().camera_jacobian() if J_cam is None else J_cam
         return cls(sc.space, sc.desired_image(), sc.f_goal_reading, sc.camera_model or sc.camera, sc.controller,
                    sc.make_estimator(), sc.dt, jacobian, sc.zoom, sc.sensing.between_frames, sc.f_rate_max)
 
