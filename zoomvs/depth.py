@@ -21,7 +21,8 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import cholesky, lapack, solve_triangular
+from numba import njit
+from scipy.linalg import cholesky, solve_triangular
 
 from .errors import ConfigError
 
@@ -109,22 +110,50 @@ class AdaptiveDepth(DepthEstimator):
     def update(self, obs: DepthObservation) -> np.ndarray:
         if obs.regressor is None:
             return self.eps
-        W, dt = obs.regressor, obs.dt
-        r = obs.s_rate - obs.known_rate
-        r *= self.gamma2
-        r += self.gamma1 * obs.s_tilde  # γ1 s̃ + γ2 (ṡ_meas − J_R ω)
-        rhs = W.T.dot(r)
-        rhs *= dt
-        rhs += self.eps
-        A = W.T.dot(W)
-        A *= dt * self.gamma2
-        A += np.eye(len(A))  # I + dt γ2 W̄ᵀW̄, symmetric positive definite
-        _, eps, info = lapack.dposv(A, rhs, overwrite_a=True, overwrite_b=True)
-        if info != 0:  # pragma: no cover - I + (PSD) is always SPD
-            raise np.linalg.LinAlgError(f"adaptive depth: Cholesky solve failed (info {info})")
         lo, hi = self.eps_bounds
-        self.eps = np.minimum(np.maximum(eps, lo, out=eps), hi, out=eps)
+        self.eps = implicit_step(obs.regressor, obs.s_tilde, obs.s_rate - obs.known_rate, self.eps, obs.dt,
+                                 self.gamma1, self.gamma2, lo, hi)
         return self.eps
+
+
+@njit(cache=True)
+def implicit_step(W: np.ndarray, s_tilde: np.ndarray, prediction: np.ndarray, eps: np.ndarray, dt: float,
+                  gamma1: float, gamma2: float, lo: float, hi: float) -> np.ndarray:
+    """One step of the law with its γ2 term implicit, projected on [lo, hi]: solve
+
+        (I + dt γ2 W̄ᵀW̄) ε_k = ε_{k−1} + dt W̄ᵀ (γ1 s̃ + γ2 (ṡ_meas − J_R ω))
+
+    (``prediction`` = ṡ_meas − J_R ω − s_f ḟ) by Cholesky, A = L Lᵀ (A is symmetric positive definite)."""
+    m, n = W.shape
+    r = gamma1 * s_tilde + gamma2 * prediction
+    A = np.zeros((n, n))
+    b = eps.copy()
+    for k in range(m):  # A = I + dt γ2 Σ_k w_k w_kᵀ (lower triangle), b = ε + dt Σ_k w_k r_k, w_k row k of W̄
+        for i in range(n):
+            b[i] += dt * W[k, i] * r[k]
+            for j in range(i + 1):
+                A[i, j] += dt * gamma2 * W[k, i] * W[k, j]
+    for i in range(n):
+        A[i, i] += 1.0
+    L = np.zeros((n, n))
+    for j in range(n):  # column by column (Cholesky–Crout)
+        for i in range(j, n):
+            a = A[i, j]
+            for k in range(j):
+                a -= L[i, k] * L[j, k]
+            L[i, j] = np.sqrt(a) if i == j else a / L[j, j]
+    x = np.empty(n)
+    for i in range(n):  # L y = b
+        y = b[i]
+        for k in range(i):
+            y -= L[i, k] * x[k]
+        x[i] = y / L[i, i]
+    for i in range(n - 1, -1, -1):  # Lᵀ x = y
+        y = x[i]
+        for k in range(i + 1, n):
+            y -= L[k, i] * x[k]
+        x[i] = y / L[i, i]
+    return np.minimum(np.maximum(x, lo), hi)
 
 
 class DepthFilter(DepthEstimator):
