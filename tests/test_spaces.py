@@ -294,3 +294,37 @@ def test_oriented_moment_angle_error_is_wrapped_and_weighted():
     p, _ = _half_turn_image(0.3)
     default = make_space("moment", with_angle=True, reference=p_star)
     assert default.angle_weight == 0.1 and space.features(p)[-1] == pytest.approx(20 * default.features(p)[-1])
+
+
+def _moment_sensitivity_by_broadcasting(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The plain numpy form the compiled kernel replaces: ∂q_i/∂p_j as a (j, c, a, b) tensor −X, and X."""
+    from zoomvs.spaces.moment import reversed_cholesky
+
+    n = len(p)
+    _, T_inv = reversed_cholesky(p.T @ p / n)
+    q = p.dot(T_inv.T)
+    t = T_inv[:, :2]
+    neg_X = t[:2].T[None, :, :, None] * q[:, None, None, :] + q[:, None, :2, None] * t.T[None, :, None, :]
+    neg_X *= (np.triu(np.ones((3, 3))) - 0.5 * np.eye(3))[:2] / -n
+    D = neg_X.reshape(4 * n, 3).dot(q.T).reshape(n, 2, 2, n)
+    D[np.arange(n), :, :, np.arange(n)] += t[:2].T
+    return D.transpose(3, 2, 0, 1).reshape(2 * n, 2 * n), -neg_X
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(3, 16), st.integers(0, 2**32 - 1))
+def test_the_compiled_normalized_point_sensitivity_equals_its_plain_form(n, seed):
+    from zoomvs.spaces.moment import affine_frame_sensitivity, normalized_point_sensitivity, reversed_cholesky
+
+    rng = np.random.default_rng(seed)
+    p = np.column_stack((rng.uniform(0.0, 512.0, (n, 2)), np.ones(n)))
+    _, T_inv = reversed_cholesky(p.T @ p / n)
+    D_plain, X_plain = _moment_sensitivity_by_broadcasting(p)
+    D, X = normalized_point_sensitivity(p.dot(T_inv.T), T_inv)
+    np.testing.assert_allclose(D, D_plain, rtol=0, atol=1e-12 * np.abs(D_plain).max())
+    np.testing.assert_allclose(X, X_plain, rtol=0, atol=1e-12 * np.abs(X_plain).max())
+    T_m = np.array(((rng.uniform(0.5, 2.0), rng.normal(), rng.normal()), (0.0, rng.uniform(0.5, 2.0), rng.normal())))
+    entries = (np.array((0, 0, 0, 1, 1)), np.array((0, 1, 2, 1, 2)))  # (a, b, c, d, e) of T_m's top rows
+    D_affine_plain = np.einsum("ra,jcab->rbjc", T_m[:, :2], X_plain)[entries].reshape(5, 2 * n)  # dT_m = T_m X
+    np.testing.assert_allclose(affine_frame_sensitivity(T_m, X), D_affine_plain, rtol=0,
+                               atol=1e-12 * np.abs(D_affine_plain).max())

@@ -53,12 +53,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from ..errors import ConfigError, GeometryError
 from .base import FeatureSpace, angle_last_error
-
-#: rows u, v of the mask that takes X = T⁻¹ dT from Y: its upper triangle with the diagonal halved
-_UPPER_HALF_DIAG = (np.triu(np.ones((3, 3))) - 0.5 * np.eye(3))[:2]
 
 #: φ's weight in s. It does not change the pseudo-inverse step of a 4-DOF camera (φ is the only row that sees
 #: ω_z) but it weighs φ's prediction error in the adaptive depth law and φ in ‖s̃‖: on 30 random starts of
@@ -90,6 +88,46 @@ def reversed_cholesky(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     T = np.array(((a, b, c), (0.0, d, e), (0.0, 0.0, 1.0)))
     T_inv = np.array(((1.0 / a, -b / (a * d), (b * e - c * d) / (a * d)), (0.0, 1.0 / d, -e / d), (0.0, 0.0, 1.0)))
     return T, T_inv
+
+
+@njit(cache=True)
+def normalized_point_sensitivity(q: np.ndarray, T_inv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """∂q_i/∂p_j of the normalized points q_i = T⁻¹ p_i (n×3), as the module docstring writes it: for the
+    direction dp_j = e_c (c ∈ {u, v}), with t_c = T⁻¹ e_c,
+
+        Y = (t_c q_jᵀ + q_j t_cᵀ) / n,   X = upper triangle of Y with its diagonal halved,
+        dq_i = −X q_i + δ_ij t_c.
+
+    Returns D (2n×2n; row 2i + a, column 2j + c) and X (n, 2, 2, 3) indexed [j, c, a, b], its rows u, v
+    (its third row is zero: t_c's third entry is)."""
+    n = q.shape[0]
+    D = np.empty((2 * n, 2 * n))
+    X = np.zeros((n, 2, 2, 3))
+    for j in range(n):
+        for c in range(2):
+            for a in range(2):
+                X[j, c, a, a] = T_inv[a, c] * q[j, a] / n  # Y[a, a] / 2
+                for b in range(a + 1, 3):
+                    X[j, c, a, b] = (T_inv[a, c] * q[j, b] + q[j, a] * T_inv[b, c]) / n
+            for i in range(n):
+                for a in range(2):
+                    dq = -(X[j, c, a, 0] * q[i, 0] + X[j, c, a, 1] * q[i, 1] + X[j, c, a, 2] * q[i, 2])
+                    D[2 * i + a, 2 * j + c] = dq + T_inv[a, c] if i == j else dq
+    return D, X
+
+
+@njit(cache=True)
+def affine_frame_sensitivity(T_m: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """∂(a, b, c, d, e)/∂p_j of the affine frame T_m = [[a, b, c], [0, d, e], [0, 0, 1]]: dT_m = T_m X, so
+    the entry (r, b) over the direction dp_j = e_c is Σ_a T_m[r, a] X[j, c, a, b] (a ∈ {u, v}: X's third
+    row is zero). Returns (5, 2n), column 2j + c."""
+    n = X.shape[0]
+    D = np.empty((5, 2 * n))
+    for k, (r, b) in enumerate(((0, 0), (0, 1), (0, 2), (1, 1), (1, 2))):
+        for j in range(n):
+            for c in range(2):
+                D[k, 2 * j + c] = T_m[r, 0] * X[j, c, 0, b] + T_m[r, 1] * X[j, c, 1, b]
+    return D
 
 
 def normalized_points(p: np.ndarray) -> np.ndarray:
@@ -156,10 +194,14 @@ class MomentSpace(FeatureSpace):
         return self.affine_weight is not None
 
     def _affine(self, T: np.ndarray, K: np.ndarray | None) -> np.ndarray:
-        """T_m[:2] = K̂⁻¹ T's top rows (2×3)."""
+        """T_m[:2] = K̂⁻¹ T's top rows (2×3): with K̂'s top rows [[k_u, k_s, u0], [0, k_v, v0]] and T's last
+        row (0, 0, 1), T_m[1] = (T[1] − v0 e₃) / k_v and T_m[0] = (T[0] − u0 e₃ − k_s T_m[1]) / k_u."""
         if K is None:
             raise ConfigError(f"{self.name} space: the affine frame needs the intrinsics K̂(f̂)")
-        return np.linalg.solve(K[:2, :2], T[:2] - np.outer(K[:2, 2], (0.0, 0.0, 1.0)))
+        (k_u, k_s, u0), (_, k_v, v0) = K[:2].tolist()
+        (a, b, c), (_, d, e) = T[:2].tolist()
+        d_m, e_m = d / k_v, (e - v0) / k_v
+        return np.array(((a / k_u, (b - k_s * d_m) / k_u, (c - u0 - k_s * e_m) / k_u), (0.0, d_m, e_m)))
 
     def features(self, p: np.ndarray, K: np.ndarray | None = None) -> np.ndarray:
         T, T_inv = reversed_cholesky(p.T @ p / len(p))
@@ -210,15 +252,7 @@ class MomentSpace(FeatureSpace):
         n = len(p)
         T, T_inv = reversed_cholesky(p.T @ p / n)
         q = p.dot(T_inv.T)  # n×3
-        t = T_inv[:, :2]  # t_c = T⁻¹ e_c, c ∈ {u, v}
-        # direction dp_j = e_c: Y = (t_c q_jᵀ + q_j t_cᵀ) / n; −X for the rows a ∈ {u, v} only, stored (j, c, a, b)
-        neg_X = t[:2].T[None, :, :, None] * q[:, None, None, :] + q[:, None, :2, None] * t.T[None, :, None, :]
-        neg_X *= _UPPER_HALF_DIAG / -n
-        # dq_i[a] = −Σ_b X[a, b] q_i[b] + δ_ij t_c[a]; computed as (j, c, a, i)
-        D = neg_X.reshape(4 * n, 3).dot(q.T).reshape(n, 2, 2, n)
-        diagonal = np.arange(n)
-        D[diagonal, :, :, diagonal] += t[:2].T
-        D = D.transpose(3, 2, 0, 1).reshape(2 * n, 2 * n)
+        D, X = normalized_point_sensitivity(q, T_inv)
         if not self.with_angle:
             return q[:, :2].ravel(), D
         phi, A, B = self._angle(q)
@@ -238,10 +272,10 @@ class MomentSpace(FeatureSpace):
         D_out[-1] = self.angle_weight * D_phi
         if self.affine_weight is None:
             return np.append(q_hat.ravel(), self.angle_weight * phi), D_out
-        T_m = self._affine(T, K)  # dT_m = T_m X over the directions (j, c): (5, 2n)
-        D_affine = np.einsum("ra,jcab->rbjc", -self.affine_weight * T_m[:, :2], neg_X)[_AFFINE_ENTRIES].reshape(5, 2 * n)
+        T_m = self._affine(T, K)
+        D_affine = affine_frame_sensitivity(T_m, X)
         return (np.concatenate((q_hat.ravel(), self.affine_weight * T_m[_AFFINE_ENTRIES], [self.angle_weight * phi])),
-                np.vstack((D_out[:-1], D_affine, D_out[-1:])))
+                np.vstack((D_out[:-1], self.affine_weight * D_affine, D_out[-1:])))
 
     def error(self, s: np.ndarray, s_star: np.ndarray) -> np.ndarray:
         return angle_last_error(s, s_star, self.angle_weight) if self.with_angle else s - s_star
