@@ -252,6 +252,23 @@ def _decoupled_stage(J: np.ndarray, Js: np.ndarray, s_f: np.ndarray, f: float, H
     return x, worst <= tolerance
 
 
+@njit(cache=True)
+def _active(x: np.ndarray, G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> tuple[int, np.ndarray]:
+    """(rows of G x ≤ h active at x: h − G x < 1e-7 (1 + |h|); for each coordinate, whether it sits on a
+    bound: |x − lb| or |x − ub| ≤ 1e-9 (1 + |bound|))."""
+    active = 0
+    for r in range(G.shape[0]):
+        slack = h[r]
+        for i in range(len(x)):
+            slack -= G[r, i] * x[i]
+        if slack < 1e-7 * (1.0 + abs(h[r])):
+            active += 1
+    at_bound = np.empty(len(x), dtype=np.bool_)
+    for i in range(len(x)):
+        at_bound[i] = abs(x[i] - lb[i]) <= 1e-9 * (1.0 + abs(lb[i])) or abs(x[i] - ub[i]) <= 1e-9 * (1.0 + abs(ub[i]))
+    return active, at_bound
+
+
 @dataclass
 class QPController:
     tasks: list  #: objective terms with contribute(H, c, inp, layout) and the stages (1, 2) they belong to
@@ -403,17 +420,16 @@ class QPController:
         return problem, x, solver, failures, elapsed
 
     def decode(self, x: np.ndarray, inp: StepInput, problem: QPProblem) -> Command:
-        """The command of a solution x over [q̇, ζ, σ], with the diagnostics read from its problem."""
+        """The command of a solution x over [q̇, ζ, σ], with the diagnostics read from its problem
+        (:func:`_active`: its active rows and the coordinates at a bound)."""
         lay = self.layout(inp.J_cam.shape[1])
-        active_rows = 0
-        if problem.G is not None:
-            active_rows = int(np.count_nonzero(problem.h - problem.G.dot(x) < 1e-7 * (1.0 + np.abs(problem.h))))
+        G = problem.G if problem.G is not None else np.zeros((0, len(x)))
+        h = problem.h if problem.h is not None else np.zeros(0)
+        active_rows, at_bound = _active(x, G, h, problem.lb, problem.ub)
+        joints_at_bound = int(at_bound[lay.qdot].sum()) if self.joint_limits is not None else 0
         xs = x.tolist()
-        at_bound = [abs(xi - lo) <= 1e-9 * (1.0 + abs(lo)) or abs(xi - hi) <= 1e-9 * (1.0 + abs(hi))
-                    for xi, lo, hi in zip(xs, problem.lb.tolist(), problem.ub.tolist())]
-        joints_at_bound = sum(at_bound[lay.qdot]) if self.joint_limits is not None else 0
         return Command(qdot=x[lay.qdot].copy(), f_rate=xs[lay.zeta] * inp.f, slack=xs[lay.sigma] if lay.slack else 0.0,
-                       active_rows=active_rows, limits_active=joints_at_bound, zoom_limited=at_bound[lay.zeta])
+                       active_rows=active_rows, limits_active=joints_at_bound, zoom_limited=bool(at_bound[lay.zeta]))
 
     def command(self, inp: StepInput) -> Command:
         problem, x, solver, failures, elapsed = self.solve(inp)

@@ -16,7 +16,7 @@ import zoomvs.control.solver as solver_module
 from zoomvs.config import load_experiment
 from zoomvs.control import QPError, QPProblem, solve
 from zoomvs.control.constraints import _visibility_rows
-from zoomvs.control.qp import _MARGIN, _RANK_TOLERANCE, _decoupled_stage, _householder, _last_column, _ratio_bound
+from zoomvs.control.qp import _MARGIN, _RANK_TOLERANCE, _active, _decoupled_stage, _householder, _last_column, _ratio_bound
 from zoomvs.control.tasks import _normal_equations, _null_space_damping
 from zoomvs.simulation import observe, simulate, step_input
 
@@ -418,3 +418,20 @@ def test_the_visibility_rows_kernel_is_the_plain_form():
         (G, h), (G_plain, h_plain) = _visibility_rows(*args), _plain_visibility_rows(*args)
         assert np.allclose(G, G_plain, rtol=0, atol=1e-12 * np.abs(G_plain).max())
         assert np.allclose(h, h_plain, rtol=0, atol=1e-12 * np.abs(h_plain).max())
+
+
+def test_the_compiled_active_set_count_equals_its_plain_form():
+    """decode's diagnostics (active rows h − G x < 1e-7 (1 + |h|), coordinates within 1e-9 (1 + |bound|) of
+    a bound) by the kernel and by numpy, on random problems with rows and coordinates placed at their bounds."""
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        n, m = rng.integers(3, 12), rng.integers(0, 30)
+        x, G = rng.normal(size=n), rng.normal(size=(m, n))
+        h = G @ x + np.where(rng.random(m) < 0.4, 0.0, rng.uniform(1e-3, 1.0, m))  # 40 % of the rows active
+        lb, ub = x - rng.uniform(0.0, 1.0, n), x + rng.uniform(0.0, 1.0, n)
+        on = rng.random(n) < 0.3
+        lb[on] = x[on]  # 30 % of the coordinates at a bound
+        plain_rows = int(np.count_nonzero(h - G.dot(x) < 1e-7 * (1.0 + np.abs(h))))
+        plain_bound = (np.abs(x - lb) <= 1e-9 * (1.0 + np.abs(lb))) | (np.abs(x - ub) <= 1e-9 * (1.0 + np.abs(ub)))
+        rows, at_bound = _active(x, G, h, lb, ub)
+        assert rows == plain_rows and np.array_equal(at_bound, plain_bound)
