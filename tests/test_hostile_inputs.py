@@ -159,8 +159,11 @@ def test_a_fixed_zoom_keeps_the_configured_margin(tmp_path):
 def test_ctrl_c_exits_130_without_a_traceback(tmp_path):
     (tmp_path / "e.toml").write_text('extends = "paper-sim2"\n[sensing]\npixel_noise_px = 0.5\n[run]\nt_max = 2000.0\n')
     before = snapshot(tmp_path)  # a noisy run goes to its time limit: it is still running when Ctrl-C comes
+    # SIGINT restored to its default in the child: a shell's background job inherits it ignored, and Python
+    # then installs no KeyboardInterrupt handler
     process = subprocess.Popen([sys.executable, "-m", "zoomvs", "run", "e.toml", "--quiet"], cwd=tmp_path,
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     time.sleep(3.0)  # imports done, the simulation under way
     process.send_signal(signal.SIGINT)
     _, err = process.communicate(timeout=60)
