@@ -170,7 +170,6 @@ class Run:
         return self.outcome == "converged"
 
 
-
 def load_run(path: str | Path) -> tuple[RunLog, np.ndarray, dict[str, Any]]:
     """(log, p_star, meta) of a run log written by :func:`save_run`, checked before any array is loaded:
     the meta settings, and every array's type, shape (consistent with the others) and size read from the

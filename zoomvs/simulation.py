@@ -27,7 +27,7 @@ from .perception import Observation
 from .plant import Plant
 from .runlog import Run, RunLog
 from .sensing import Sensing
-from .servo import Controller, Servo
+from .servo import Controller, Servo, ServoState
 from .servo import step_input as servo_input
 from .spaces import FeatureSpace, linearize
 from .zoom import FixedZoom, ZoomRule
@@ -218,8 +218,8 @@ def simulate(sc: Scenario, on_step: Callable[[int, Plant, np.ndarray], None] | N
     arm = getattr(plant, "q", None) is not None
     steps = sc.steps
     log = RunLog.allocate(min(steps, LOG_CHUNK), n, len(servo.s_star), len(plant.q) if arm else 0, plant.nv)
-    judge = None if sc.sensing.noisy else StopTest(sc, steps)  # under noise ‖s̃‖ has a floor: the run goes to
-    # its time limit, then its steady state is judged
+    # under noise ‖s̃‖ has a floor: the run goes to its time limit, then its steady state is judged
+    judge = None if sc.sensing.noisy else StopTest(sc, steps)
     outcome, message = "timeout", f"time limit {sc.t_max:g} s reached"
     start = time.perf_counter()
     k = 0
@@ -296,8 +296,8 @@ class StopTest:
         self.best = np.empty(steps)  # best ‖s̃‖ so far
         self.best_motion = np.empty(steps)  # best size of the estimated remaining motion Ĵ⁺s̃ so far
         self.window = max(1, int(round(self.tol.stall_window / sc.dt)))
-        self.stride = max(1, self.window // 50)  # Ĵ⁺s̃ is sampled 50 times per stall window until ‖s̃‖ <
-        # tol.features, then every step
+        # Ĵ⁺s̃ is sampled 50 times per stall window until ‖s̃‖ < tol.features, then every step
+        self.stride = max(1, self.window // 50)
         self.reducible = 1.0  # of the latest Ĵ⁺s̃ evaluation
         self.space, self.k_view = sc.space, 0  # the features judged, and the step they began
 
@@ -305,7 +305,7 @@ class StopTest:
         """The servo waited: the tests start afresh at its next step."""
         self.space = None
 
-    def verdict(self, k: int, state, X_WC: np.ndarray, gradient: float) -> tuple[str, str] | None:
+    def verdict(self, k: int, state: ServoState, X_WC: np.ndarray, gradient: float) -> tuple[str, str] | None:
         """(outcome, message) if the run ends at step k (converged, pose-mismatch or stall), else None."""
         tol, best, best_motion = self.tol, self.best, self.best_motion
         J, s_task = state.input.J_s, state.input.s_tilde  # the task: G Ĵ and G s̃

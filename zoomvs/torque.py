@@ -25,6 +25,7 @@ import numpy as np
 import pinocchio as pin
 
 from .arm import ArmPlant
+from .plant import lens_stop
 from .robot import Robot
 
 
@@ -59,7 +60,7 @@ class ZoomMotor:
 
     def step(self, reference: float, dt: float) -> float:
         """Advance dt towards the set-point ``reference``; returns the new f."""
-        r = self.reference = min(max(reference, self.f_range[0]), self.f_range[1])
+        r = self.reference = lens_stop(reference, self.f_range)
         e, knee = r - self.f, self.lag * self.rate_max  # |e| above the knee: ḟ is rate-limited
         a = abs(e)
         if a - knee >= self.rate_max * dt:  # rate-limited for the whole step
