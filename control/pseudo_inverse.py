@@ -6,7 +6,11 @@ It is the least-squares command that makes ṡ = −λ s̃. For a full-rank Ĵ (
 rank J_cam it equals J_cam⁺ v_c with the camera twist v_c = −Ĵ⁺(λ s̃ + s_f ḟ); for a free camera with
 J_cam a column selection it is the paper's restricted (4-DOF) law. The zoom feed-forward s_f ḟ is zero in
 the invariant spaces and cancels the zoom's own image motion in pixel IBVS. The zoom policy's rate is
-held to the lens's rate limit ḟ_max."""
+held to the lens's rate limit ḟ_max.
+
+Where Ĵ J_cam has full column rank by the SVD's rank cut, with a margin, the law is solved by Householder
+QR in one compiled kernel (:func:`_full_rank_law`); elsewhere (the literal three-point space's
+unobservable ω_z, fewer features than joints) by the SVD (:func:`least_squares`, its plain form)."""
 
 from __future__ import annotations
 
@@ -14,10 +18,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.linalg import lapack
 
 from .base import Command, StepInput
 from .gain import as_gain
+from .qp import _MARGIN, _RANK_TOLERANCE, _householder, _ratio_bound
 
 
 def least_squares(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -28,7 +34,46 @@ def least_squares(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     m, n = A.shape
     if m < n:
         b = np.concatenate([b, np.zeros(n - m)])
-    return lapack.dgelss(A, b, cond=1e-10)[1][:n]
+    return lapack.dgelss(A, b, cond=_RANK_TOLERANCE)[1][:n]
+
+
+@njit(cache=True)
+def _full_rank_law(J_s: np.ndarray, J_cam: np.ndarray, s: np.ndarray, s_f: np.ndarray, gain: float,
+                   f_rate: float) -> tuple[np.ndarray, bool]:
+    """(q̇, True), q̇ = −A⁺ b with A = Ĵ J_cam (m × n) and b = λ s̃ + s_f ḟ, where A has full column rank
+    by :func:`least_squares`'s cut certified at ``_MARGIN`` from it (σ_n/σ_1 ≥ 1/(‖R‖_F ‖R⁻¹‖_F),
+    :func:`.qp._ratio_bound`): then no singular value is dropped and A⁺ b = R⁻¹ (Qᵀ b)_{1..n}, A = Q R
+    (:func:`.qp._householder`, Qᵀ = H_{n−1} ⋯ H_0); (·, False) where m < n or the bound does not certify."""
+    m, n = J_s.shape[0], J_cam.shape[1]
+    A = np.empty((m, n))
+    y = np.empty(m)
+    for i in range(m):
+        for j in range(n):
+            t = 0.0
+            for k in range(J_s.shape[1]):
+                t += J_s[i, k] * J_cam[k, j]
+            A[i, j] = t
+        y[i] = gain * s[i] + s_f[i] * f_rate
+    qdot = np.zeros(n)
+    if m < n:
+        return qdot, False
+    V, R = _householder(A)
+    if not _ratio_bound(R) >= _MARGIN * _RANK_TOLERANCE:
+        return qdot, False
+    for j in range(n):  # y = Qᵀ b
+        t, v2 = 0.0, 0.0
+        for i in range(j, m):
+            t += V[i, j] * y[i]
+            v2 += V[i, j] * V[i, j]
+        t *= 2.0 / v2
+        for i in range(j, m):
+            y[i] -= t * V[i, j]
+    for i in range(n - 1, -1, -1):  # R x = y_{1..n}, q̇ = −x
+        t = y[i]
+        for k in range(i + 1, n):
+            t += R[i, k] * qdot[k]
+        qdot[i] = -t / R[i, i]
+    return qdot, True
 
 
 @dataclass(frozen=True)
@@ -46,5 +91,8 @@ class PseudoInverseController:
         f_next = self.zoom.next_focal_length(inp.f, inp.delta, inp.dt, self.f_range, inp.f_home)
         f_rate = min(max((f_next - inp.f) / inp.dt, -self.f_rate_max), self.f_rate_max)
         s = inp.s_tilde
-        qdot = -least_squares(inp.J_s.dot(inp.J_cam), self.gain(math.sqrt(s.dot(s)), inp.t) * s + inp.s_f * f_rate)
+        gain = self.gain(math.sqrt(s.dot(s)), inp.t)
+        qdot, solved = _full_rank_law(inp.J_s, inp.J_cam, s, inp.s_f, gain, f_rate)
+        if not solved:
+            qdot = -least_squares(inp.J_s.dot(inp.J_cam), gain * s + inp.s_f * f_rate)
         return Command(qdot, f_rate)
