@@ -128,11 +128,12 @@ class RunLog:
     def record(self, k: int, **values) -> None:
         """Write step k's values by field name. A feature error s̃ shorter than the log's rows (fewer
         points in view) is padded with NaN."""
+        fields = vars(self)
         for name, value in values.items():
-            if name == "s_tilde":
-                self.s_tilde[k, :len(value)], self.s_tilde[k, len(value):] = value, np.nan
+            if name != "s_tilde" or len(value) == self.s_tilde.shape[1]:
+                fields[name][k] = value
             else:
-                getattr(self, name)[k] = value
+                self.s_tilde[k, :len(value)], self.s_tilde[k, len(value):] = value, np.nan
 
     @property
     def capacity(self) -> int:

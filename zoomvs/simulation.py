@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 from scipy.linalg import lapack
 
 from .camera import ZoomCamera
@@ -202,6 +203,47 @@ def step_input(sc: Scenario, plant: Plant, obs: Observation, s_tilde: np.ndarray
                        sc.camera_model or sc.camera, sc.dt, sc.f_goal_reading, t)
 
 
+def true_image(sc: Scenario, plant: Plant) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+    """The target as the true camera sees it from the plant: (p, ε, δ, inside), the homogeneous pixels
+    p = K(f) P_C / Z (n×3), the inverse depths ε = 1/Z, the border distance δ (negative when a point is
+    outside the image) and the mask of the points inside it: :func:`plain_image` with the projection
+    compiled (:func:`image_kernel`); raises the camera's GeometryError if a point is behind the camera."""
+    camera, P_C = sc.camera, points_in_frame(plant.X_WC, sc.points_W)
+    p, eps, ahead, delta, inside = image_kernel(P_C, camera.intrinsics(plant.f), camera.width, camera.height)
+    return (p, eps, delta, inside) if ahead else plain_image(sc, plant)
+
+
+def plain_image(sc: Scenario, plant: Plant) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+    """:func:`true_image` from the camera's own functions."""
+    P_C = points_in_frame(plant.X_WC, sc.points_W)
+    p = sc.camera.project(P_C, plant.f)
+    return p, 1.0 / P_C[:, 2], sc.camera.border_distance(p), sc.camera.inside(p)
+
+
+BEHIND = 1e-9  #: m: a point with Z at most this is behind the camera (ZoomCamera.project raises)
+
+
+@njit(cache=True)
+def image_kernel(P_C: np.ndarray, K: np.ndarray, width: float,
+                 height: float) -> tuple[np.ndarray, np.ndarray, bool, float, np.ndarray]:
+    """(p, ε, ahead, δ, inside) of the points P_C (n×3, camera frame) seen with K: p = K P_C / Z, ε = 1/Z,
+    ahead = every Z > :data:`BEHIND`, δ = min_i min(u_i, v_i, W − u_i, H − v_i) and inside_i = 0 ≤ u_i ≤ W
+    and 0 ≤ v_i ≤ H."""
+    n = P_C.shape[0]
+    p, eps, inside = np.empty((n, 3)), np.empty(n), np.empty(n, dtype=np.bool_)
+    ahead, delta = True, np.inf
+    for i in range(n):
+        Z = P_C[i, 2]
+        x, y = P_C[i, 0] / Z, P_C[i, 1] / Z
+        u, v = x * K[0, 0] + y * K[0, 1] + K[0, 2], x * K[1, 0] + y * K[1, 1] + K[1, 2]
+        p[i, 0], p[i, 1], p[i, 2] = u, v, x * K[2, 0] + y * K[2, 1] + K[2, 2]
+        eps[i] = 1.0 / Z
+        ahead = ahead and Z > BEHIND
+        delta = min(delta, u, v, width - u, height - v)
+        inside[i] = u >= 0 and u <= width and v >= 0 and v <= height
+    return p, eps, ahead, delta, inside
+
+
 def simulate(sc: Scenario, on_step: Callable[[int, Plant, np.ndarray], None] | None = None) -> Run:
     """Run one scenario to convergence, stall, failure or its time limit: a :class:`~zoomvs.servo.Servo`
     driven with the scenario's plant, camera and sensor. Each step: project the target with the true
@@ -227,19 +269,16 @@ def simulate(sc: Scenario, on_step: Callable[[int, Plant, np.ndarray], None] | N
         if k == log.capacity:
             log = log.grown(min(steps, 2 * k))
         q = plant.q if arm else None
-        P_C = points_in_frame(plant.X_WC, sc.points_W)
         try:
-            p_true = sc.camera.project(P_C, plant.f)
+            p_true, eps_true, delta, inside = true_image(sc, plant)
         except GeometryError as exc:
             outcome, message = "behind-camera", f"t = {k * dt:.2f} s: {exc}"
             break
-        eps_true = 1.0 / P_C[:, 2]
-        log.record(k, t=k * dt, X_WC=plant.X_WC, f=plant.f, p=p_true[:, :2], eps_true=eps_true,
-                   delta=sc.camera.border_distance(p_true))
+        log.record(k, t=k * dt, X_WC=plant.X_WC, f=plant.f, p=p_true[:, :2], eps_true=eps_true, delta=delta)
         if arm:
             log.q[k] = q
         f_read = sensor.read_focal_length(plant.f)
-        frame = sensor.deliver(k, p_true, eps_true, f_read, sc.camera.inside(p_true))
+        frame = sensor.deliver(k, p_true, eps_true, f_read, None if delta >= 0 else inside)
         J_cam = plant.camera_jacobian()
         try:
             cmd = servo.step(frame, f_read, q, J_cam)
@@ -253,20 +292,20 @@ def simulate(sc: Scenario, on_step: Callable[[int, Plant, np.ndarray], None] | N
         except GeometryError as exc:
             outcome, message = "behind-camera", f"t = {k * dt:.2f} s: {exc}"
             break
-        log.f_rate[k] = cmd.f_rate
         if cmd.waiting:  # the true state, no features (s̃ is NaN) and no camera motion
-            log.record(k, eps_hat=servo.estimator.eps, s_tilde=())
+            log.record(k, f_rate=cmd.f_rate, eps_hat=servo.estimator.eps, s_tilde=())
             if judge is not None:
                 judge.restart()
         else:
             state = servo.state
             inp = state.input
-            gradient = inp.J_s.T @ inp.s_tilde
-            log.record(k, s_tilde=state.s_tilde, eps_hat=state.eps_hat, twist=J_cam @ cmd.qdot,
-                       gradient=math.sqrt(gradient @ gradient), qdot=cmd.qdot, v=cmd.qdot, slack=cmd.slack,
-                       solve_time=cmd.solve_time, active_rows=cmd.active_rows, limits_active=cmd.limits_active,
+            gradient = inp.J_s.T.dot(inp.s_tilde)
+            gradient = math.sqrt(gradient.dot(gradient))
+            log.record(k, f_rate=cmd.f_rate, s_tilde=state.s_tilde, eps_hat=state.eps_hat, twist=J_cam.dot(cmd.qdot),
+                       gradient=gradient, qdot=cmd.qdot, v=cmd.qdot, slack=cmd.slack, solve_time=cmd.solve_time,
+                       active_rows=cmd.active_rows, limits_active=cmd.limits_active,
                        solver_failures=cmd.solver_failures, zoom_limited=cmd.zoom_limited)
-            verdict = None if judge is None else judge.verdict(k, state, plant.X_WC, log.gradient[k])
+            verdict = None if judge is None else judge.verdict(k, state, plant.X_WC, gradient)
             if verdict is not None:
                 outcome, message = verdict
                 break
@@ -276,7 +315,7 @@ def simulate(sc: Scenario, on_step: Callable[[int, Plant, np.ndarray], None] | N
         plant.step(cmd.qdot, (f_read + cmd.f_rate * dt) / sc.sensing.f_scale, dt)
         if arm:  # what the arm did (a torque plant lags its command)
             log.v[k] = pin.difference(plant.model, q, plant.q) / dt
-            log.twist[k] = J_cam @ log.v[k]
+            log.twist[k] = J_cam.dot(log.v[k])
     wall = time.perf_counter() - start
     last = k if outcome in ("behind-camera", "solver-failure") else k + 1  # step k was not logged
     log = log.trimmed(last)
@@ -293,8 +332,8 @@ class StopTest:
 
     def __init__(self, sc: Scenario, steps: int) -> None:
         self.tol, self.dt, self.X_goal = sc.tolerances, sc.dt, sc.X_goal
-        self.best = np.empty(steps)  # best ‖s̃‖ so far
-        self.best_motion = np.empty(steps)  # best size of the estimated remaining motion Ĵ⁺s̃ so far
+        self.best = [0.0] * steps  # best ‖s̃‖ so far
+        self.best_motion = [0.0] * steps  # best size of the estimated remaining motion Ĵ⁺s̃ so far
         self.window = max(1, int(round(self.tol.stall_window / sc.dt)))
         # Ĵ⁺s̃ is sampled 50 times per stall window until ‖s̃‖ < tol.features, then every step
         self.stride = max(1, self.window // 50)
@@ -309,16 +348,17 @@ class StopTest:
         """(outcome, message) if the run ends at step k (converged, pose-mismatch or stall), else None."""
         tol, best, best_motion = self.tol, self.best, self.best_motion
         J, s_task = state.input.J_s, state.input.s_tilde  # the task: G Ĵ and G s̃
-        err = math.sqrt(state.s_tilde @ state.s_tilde)
+        err = math.sqrt(state.s_tilde.dot(state.s_tilde))
         if state.observation.space is not self.space:  # other features: the tests start afresh
             self.space, self.k_view = state.observation.space, k
         k_view = self.k_view
         best[k] = err if k == k_view else min(err, best[k - 1])
         if err < tol.features or (k - k_view) % self.stride == 0:
             motion = RemainingMotion.of(J, s_task, tol)
-            best_motion[k] = motion.size if k == k_view else min(motion.size, best_motion[k - 1])
+            size = motion.size
+            best_motion[k] = size if k == k_view else min(size, best_motion[k - 1])
             self.reducible = motion.reducible
-            if err < tol.features and motion.size < tol.stop_fraction:
+            if err < tol.features and size < tol.stop_fraction:
                 verdict = _judge_pose(X_WC, self.X_goal, tol, k * self.dt, motion)
                 if verdict is not None:  # None: Ĵ underestimated a seen error, the servo goes on
                     return verdict
