@@ -92,14 +92,24 @@ class JointLimits:
         object.__setattr__(self, "_ceiling", np.array((np.zeros_like(self.v_max), self.v_max)))
 
     def bounds(self, q: np.ndarray, dt: float) -> np.ndarray:
-        """(lb, ub) as the rows of one 2×nv array."""
+        """(lb, ub) as the rows of one 2×nv array (the plain form of :func:`_joint_bounds`)."""
         b = (self.gain / dt) * (self._limits - q)
         np.maximum(b, self._floor, out=b)  # past a limit: only come back
         return np.minimum(b, self._ceiling, out=b)
 
     def constrain(self, box: np.ndarray, inp: StepInput, lay: Layout) -> None:
         if inp.q is not None:  # a free camera has no joints
-            box[:, lay.qdot] = self.bounds(inp.q, inp.dt)
+            _joint_bounds(box, inp.q, self._limits, self._floor, self._ceiling, self.gain / inp.dt)
+
+
+@njit(cache=True)
+def _joint_bounds(box: np.ndarray, q: np.ndarray, limits: np.ndarray, floor: np.ndarray, ceiling: np.ndarray,
+                  rate: float) -> None:
+    """box[:, :nv] = min(max(rate (limits − q), floor), ceiling) in place, rows (lb, ub), rate = β/dt:
+    :meth:`JointLimits.bounds` written into the box."""
+    for side in range(2):
+        for j in range(len(q)):
+            box[side, j] = min(max(rate * (limits[side, j] - q[j]), floor[side, j]), ceiling[side, j])
 
 
 @dataclass(frozen=True)

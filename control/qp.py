@@ -280,10 +280,20 @@ class QPController:
     name: str = "qp"
     _layout: Layout | None = field(default=None, repr=False)
     _stage_two: tuple | None = field(default=None, repr=False, compare=False)  #: (H₂, c₂): stage 2's terms, this step
+    #: the objective terms by where :meth:`build` adds them: (both stages, stage 1 or the weighted sum, stage 2)
+    _terms: tuple = field(init=False, repr=False, compare=False)
+    _families: tuple = field(init=False, repr=False, compare=False)  #: :attr:`constraints`
 
     def __post_init__(self) -> None:
         if self.priority not in ("strict", "weighted"):
             raise ConfigError(f"qp: priority = {self.priority!r} is not allowed; allowed: strict, weighted")
+        terms = self.objectives
+        if self.priority == "weighted":
+            self._terms = ((), tuple(terms), ())
+        else:
+            self._terms = tuple(tuple(t for t in terms if (1 in t.stages, 2 in t.stages) == stages)
+                                for stages in ((True, True), (True, False), (False, True)))
+        self._families = tuple(self.constraints)
 
     def layout(self, nv: int) -> Layout:
         slack = self.visibility is not None
@@ -301,39 +311,30 @@ class QPController:
         """The objective terms (:class:`.contract.Objective`): the tasks, then the barrier's slack cost."""
         return self.tasks + ([self.visibility] if self.visibility is not None else [])
 
-    def _tasks(self, stage: int) -> list:
-        """The objective terms of a stage: every task when weighted; by priority when strict."""
-        if self.priority == "weighted":
-            return self.objectives
-        return [t for t in self.objectives if stage in t.stages]
-
     def build(self, inp: StepInput) -> QPProblem:
         """The weighted problem, or stage 1 of the strict one (and stage 2's terms, for :meth:`second_stage`
-        and :meth:`decoupled_stage`)."""
+        and :meth:`decoupled_stage`): the terms of both stages first, computed once, then stage 2's own on
+        a copy, then stage 1's own."""
         lay = self.layout(inp.J_cam.shape[1])
         H = np.zeros((lay.nx, lay.nx))
         c = np.zeros(lay.nx)
-        tasks = self._tasks(1)
+        both, first, second = self._terms
+        for term in both:
+            term.contribute(H, c, inp, lay)
         self._stage_two = None
-        if self.priority == "strict":  # the terms of both stages first, computed once, then stage 2's own
-            for task in tasks:
-                if len(task.stages) > 1:
-                    task.contribute(H, c, inp, lay)
+        if self.priority == "strict":
             H2, c2 = H.copy(), c.copy()
-            for task in self._tasks(2):
-                if 1 not in task.stages:
-                    task.contribute(H2, c2, inp, lay)
+            for term in second:
+                term.contribute(H2, c2, inp, lay)
             self._stage_two = (H2, c2)
-            tasks = [t for t in tasks if len(t.stages) == 1]
-        for task in tasks:
-            task.contribute(H, c, inp, lay)
+        for term in first:
+            term.contribute(H, c, inp, lay)
         box = _box_template(lay).copy()  # rows lb, ub
-        rows = [r for family in self.constraints if (r := family.constrain(box, inp, lay)) is not None]
         G = h = None
-        if len(rows) == 1:
-            G, h = rows[0]
-        elif rows:
-            G, h = np.concatenate([g for g, _ in rows]), np.concatenate([b for _, b in rows])
+        for family in self._families:
+            rows = family.constrain(box, inp, lay)
+            if rows is not None:
+                G, h = rows if G is None else (np.concatenate((G, rows[0])), np.concatenate((h, rows[1])))
         return QPProblem(H, c, G, h, box[0], box[1])
 
     def decoupled_stage(self, problem: QPProblem, x1: np.ndarray, inp: StepInput) -> np.ndarray | None:

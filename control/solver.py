@@ -9,7 +9,8 @@ Fast paths, each checked like a solver's answer: daqp is called through its own 
 problems (≈ 8 µs per call, against ≈ 7 µs for daqp's call, of which ≈ 1 µs is the solve); a problem in
 one variable (stage 2's general path, :meth:`.qp.QPController.second_stage`, when the feature task leaves one
 direction free) is a clamp (:func:`_scalar`). Every other solver goes through
-qpsolvers, and so does every problem with ``plain=True`` (the reference form of the fast paths).
+qpsolvers, and so does every problem with ``plain=True`` (the reference form of the fast paths). The
+answer check (:func:`_violation`) and daqp's bound vectors (:func:`_daqp_bounds`) are compiled loops.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import time
 import daqp
 import numpy as np
 import qpsolvers
+from numba import njit
 
 from ..errors import ConfigError, ZoomvsError
 
@@ -46,17 +48,32 @@ class QPProblem(qpsolvers.Problem):
 
     def violation(self, x: np.ndarray) -> float:
         """Largest violation of G x ≤ h and lb ≤ x ≤ ub, in the rows' own units (0 if none, NaN if x has
-        a NaN): max(0, lb − x, x − ub, G x − h) over one array of residuals."""
-        n = 0 if self.lb is None else len(x)
-        m = 0 if self.G is None else len(self.h)
-        r = np.empty(2 * n + m)
-        if n:
-            np.subtract(self.lb, x, out=r[:n])
-            np.subtract(x, self.ub, out=r[n:2 * n])
-        if m:
-            self.G.dot(x, out=r[2 * n:])
-            r[2 * n:] -= self.h
-        return float(np.maximum.reduce(r, initial=0.0))
+        a NaN): :func:`_violation`."""
+        G, h = (self.G, self.h) if self.G is not None else (np.empty((0, len(x))), _NONE)
+        lb, ub = (self.lb, self.ub) if self.lb is not None else (_NONE, _NONE)
+        return _violation(x, G, h, lb, ub)
+
+
+_NONE = np.empty(0)  #: the rows or bounds of a problem without them; read-only
+_NONE.flags.writeable = False
+
+
+@njit(cache=True)
+def _violation(x: np.ndarray, G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> float:
+    """max(0, lb − x, x − ub, G x − h) over the bounds and rows given (lb, ub empty: none); NaN if a
+    residual is NaN."""
+    worst = 0.0
+    for i in range(len(lb)):
+        for r in (lb[i] - x[i], x[i] - ub[i]):
+            if r > worst or r != r:
+                worst = r
+    for i in range(len(h)):
+        r = -h[i]
+        for j in range(len(x)):
+            r += G[i, j] * x[j]
+        if r > worst or r != r:
+            worst = r
+    return worst
 
 
 def check_solvers(names: tuple[str, ...], where: str) -> tuple[str, ...]:
@@ -73,20 +90,25 @@ def _daqp(problem: QPProblem, options: dict) -> tuple[np.ndarray | None, str]:
     and blower beyond G's rows as bounds on x), G x ≤ h with the lower side free (−1e30): (x, "") if the
     exit flag is positive (an optimum), else (None, the flag)."""
     n, G = len(problem.q), problem.G
-    m = 0 if G is None else len(G)
-    if problem.lb is None:
-        ms = 0
-        bupper = problem.h if m else np.empty(0)
-    else:
-        ms = n
-        bupper = np.concatenate((problem.ub, problem.h)) if m else problem.ub
-    blower = np.empty(ms + m)
-    if ms:
-        blower[:n] = problem.lb
-    blower[ms:] = -_DAQP_FREE
-    x, _, exitflag, _ = daqp.solve(problem.P, problem.q, G if m else np.empty((0, n)), bupper, blower,
-                                   np.zeros(ms + m, dtype=np.intc), **options)
+    G, h = (G, problem.h) if G is not None else (np.empty((0, n)), _NONE)
+    lb, ub = (problem.lb, problem.ub) if problem.lb is not None else (_NONE, _NONE)
+    bupper, blower = _daqp_bounds(lb, ub, h)
+    x, _, exitflag, _ = daqp.solve(problem.P, problem.q, G, bupper, blower, np.zeros(len(bupper), dtype=np.intc),
+                                   **options)
     return (x, "") if exitflag > 0 else (None, f"exit flag {exitflag}")
+
+
+@njit(cache=True)
+def _daqp_bounds(lb: np.ndarray, ub: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """daqp's (bupper, blower) as the rows of one array, for lb ≤ x ≤ ub (empty: no bounds) and G x ≤ h:
+    the bounds first, then the rows with their lower side free (−``_DAQP_FREE``)."""
+    ms, m = len(lb), len(h)
+    b = np.empty((2, ms + m))
+    for i in range(ms):
+        b[0, i], b[1, i] = ub[i], lb[i]
+    for i in range(m):
+        b[0, ms + i], b[1, ms + i] = h[i], -_DAQP_FREE
+    return b
 
 
 def _scalar(problem: QPProblem) -> np.ndarray | None:

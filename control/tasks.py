@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 from numba import njit
@@ -121,11 +120,20 @@ class DampingTask:
     stages: tuple[int, ...] = (1, 2)
 
     def contribute(self, H: np.ndarray, c: np.ndarray, inp: StepInput, lay: Layout) -> None:
-        J = inp.J_cam
-        null = self.mu_null > 0 and lay.nv > J.shape[0]
-        H += _diagonal(lay.nv, lay.nx, (self.mu + self.mu_null) if null else self.mu, self.mu_zoom)
-        if null:
-            _null_space_damping(H, J, self.mu_null)
+        _damping(H, inp.J_cam, self.mu, self.mu_zoom, self.mu_null)
+
+
+@njit(cache=True)
+def _damping(H: np.ndarray, J: np.ndarray, mu: float, mu_zoom: float, mu_null: float) -> None:
+    """H += diag(μ 1_nv, μ_f, 0 …) + μ_N N over x = [q̇, ζ, (σ)] in place (J = J_cam, r × nv): μ_N N as
+    μ_N I less :func:`_null_space_damping`'s term where the joints have a null space (nv > r), none else."""
+    r, nv = J.shape
+    null = mu_null > 0 and nv > r
+    for i in range(nv):
+        H[i, i] += mu + mu_null if null else mu
+    H[nv, nv] += mu_zoom
+    if null:
+        _null_space_damping(H, J, mu_null)
 
 
 @njit(cache=True)
@@ -163,11 +171,3 @@ def _null_space_damping(H: np.ndarray, J: np.ndarray, mu_null: float) -> None:
             H[i, j] -= mu_null * t
             if j > i:
                 H[j, i] -= mu_null * t
-
-
-@lru_cache(maxsize=16)
-def _diagonal(nv: int, nx: int, mu: float, mu_zoom: float) -> np.ndarray:
-    """diag(μ 1_nv, μ_f, 0 …) over x = [q̇, ζ, (σ)], built once per size and weights; read-only."""
-    D = np.diag(np.r_[np.full(nv, mu), mu_zoom, np.zeros(nx - nv - 1)])
-    D.flags.writeable = False
-    return D

@@ -44,6 +44,34 @@ def test_stage_two_keeps_the_feature_task_value_and_the_slack_of_stage_one(zoom_
     assert moved >= 3
 
 
+def test_the_stages_terms_follow_the_controllers_priority():
+    """The terms :meth:`QPController.build` adds, computed once per controller: strict, the damping in both
+    stages, the feature task and the slack cost in stage 1, the zoom reference in stage 2; weighted (also
+    through dataclasses.replace, as the bench builds it), every term in one sum — the Hessian of their
+    contributions, which stage 1 plus stage 2's own terms add up to."""
+    controller, (inp,) = _inputs()
+    both, first, second = controller._terms
+    names = lambda terms: [type(t).__name__ for t in terms]  # noqa: E731
+    assert (names(both), names(first), names(second)) == (["DampingTask"], ["FeatureTask", "VisibilityBarrier"],
+                                                          ["ZoomTask"])
+    weighted = dataclasses.replace(controller, priority="weighted")
+    assert weighted._terms == ((), tuple(controller.objectives), ())
+    lay = controller.layout(inp.J_cam.shape[1])
+    H, c = np.zeros((lay.nx, lay.nx)), np.zeros(lay.nx)
+    for term in controller.objectives:
+        term.contribute(H, c, inp, lay)
+    problem = weighted.build(inp)
+    assert np.array_equal(problem.P, H) and np.array_equal(problem.q, c) and weighted._stage_two is None
+    strict = controller.build(inp)
+    H2, c2 = controller._stage_two
+    for term in second:
+        term.contribute(strict.P, strict.q, inp, lay)
+    for term in first:
+        term.contribute(H2, c2, inp, lay)
+    for total in (strict.P, H2):  # the same sum in another order
+        assert np.allclose(total, H, rtol=0, atol=1e-15 * np.abs(H).max())
+
+
 def test_stage_two_takes_the_zoom_reference_where_the_task_leaves_it_free():
     """Invariant features do not see the zoom (s_f = 0): with the rows slack, ζ is the reference."""
     controller, inputs = _inputs(count=10, seed=4)

@@ -1,9 +1,10 @@
 """The QP's fast paths against the plain forms they replace: daqp through its own interface and the
 closed-form one-variable solve against qpsolvers (to 1e-9), the residual check and the stage-2 problem
-against their plain formulas (to 1e-12), the decoupled stage 2's kernels against LAPACK and the SVD (to
-1e-12) and its answer against the SVD's null space and qpsolvers (to 1e-9) on random and controller
-problems, with every certificate's fallback, the tasks' and the visibility rows' kernels against their numpy
-and LAPACK forms (to 1e-12), and the controller's step against its all-qpsolvers form."""
+against their plain formulas (to 1e-12), daqp's bounds and the joint bounds against theirs (bit for bit),
+the decoupled stage 2's kernels against LAPACK and the SVD (to 1e-12) and its answer against the SVD's null
+space and qpsolvers (to 1e-9) on random and controller problems, with every certificate's fallback, the
+tasks' and the visibility rows' kernels against their numpy and LAPACK forms (to 1e-12), and the
+controller's step against its all-qpsolvers form."""
 
 import dataclasses
 import operator
@@ -15,9 +16,10 @@ from scipy.linalg import lapack
 import zoomvs.control.solver as solver_module
 from zoomvs.config import load_experiment
 from zoomvs.control import QPError, QPProblem, solve
-from zoomvs.control.constraints import _visibility_rows
+from zoomvs.control import JointLimits
+from zoomvs.control.constraints import _joint_bounds, _visibility_rows
 from zoomvs.control.qp import _MARGIN, _RANK_TOLERANCE, _active, _decoupled_stage, _householder, _last_column, _ratio_bound
-from zoomvs.control.tasks import _normal_equations, _null_space_damping
+from zoomvs.control.tasks import _damping, _normal_equations, _null_space_damping
 from zoomvs.simulation import observe, simulate, step_input
 
 from test_qp import _inputs
@@ -97,15 +99,40 @@ def test_an_infeasible_problem_of_one_variable_is_left_to_the_solvers():
 
 
 def test_residual_check_is_the_plain_one():
+    """The compiled check against the plain one, to 1e-12 of the residuals' scale (1 + |x| + |G| |x|)."""
     rng = np.random.default_rng(13)
     for i in range(300):
         problem = _random_problem(rng, int(rng.integers(1, 11)), int(rng.integers(0, 41)), bounds=i % 4 != 0)
         if problem.G is None and problem.lb is None:
             continue
         x = rng.normal(size=len(problem.q))
-        assert problem.violation(x) == _plain_violation(problem, x)
+        scale = 1.0 + np.abs(x).max() + (0.0 if problem.G is None else np.abs(problem.G).dot(np.abs(x)).max())
+        assert abs(problem.violation(x) - _plain_violation(problem, x)) <= 1e-12 * scale
     problem = _random_problem(rng, 3, 5, bounds=True)
     assert np.isnan(problem.violation(np.array([0.0, np.nan, 0.0])))  # the solve rejects it
+
+
+def test_the_bounds_kernels_are_the_plain_forms():
+    """daqp's (bupper, blower) against their concatenation, and the joint bounds written into the box
+    against :meth:`JointLimits.bounds`, on random inputs (bit for bit: the same operations)."""
+    rng = np.random.default_rng(15)
+    for i in range(200):
+        n, m = int(rng.integers(1, 11)), int(rng.integers(0, 41))
+        lb, ub, h = rng.normal(size=n) - 1.0, rng.normal(size=n) + 1.0, rng.normal(size=m)
+        if i % 3 == 0:
+            lb, ub = np.empty(0), np.empty(0)
+        b = solver_module._daqp_bounds(lb, ub, h)
+        assert np.array_equal(b[0], np.concatenate((ub, h)))
+        assert np.array_equal(b[1], np.concatenate((lb, np.full(m, -1e30))))
+        v_max = rng.uniform(0.1, 3.0, n)
+        limits = JointLimits(-rng.uniform(0.1, 3.0, n), rng.uniform(0.1, 3.0, n), v_max, float(rng.uniform(0.1, 1)))
+        q = rng.uniform(-3.5, 3.5, n)  # some beyond a limit
+        dt = float(rng.uniform(1e-3, 0.1))
+        box = rng.normal(size=(2, n + 2))
+        plain = box.copy()
+        _joint_bounds(box, q, limits._limits, limits._floor, limits._ceiling, limits.gain / dt)
+        plain[:, :n] = limits.bounds(q, dt)
+        assert np.array_equal(box, plain)
 
 
 def test_a_daqp_answer_that_fails_the_check_falls_back(monkeypatch):
@@ -326,8 +353,9 @@ def _plain_null_damping(H: np.ndarray, J: np.ndarray, mu_null: float) -> None:
 
 
 def test_the_task_kernels_are_the_plain_forms_on_random_inputs():
-    """To 1e-12 of the terms' scale; the damping's solve to 1e-13 κ(J Jᵀ + ε I), the forward error of
-    either backward-stable solve (the plain one's too) on a random J_cam, near-singular ones included."""
+    """To 1e-12 of the terms' scale; the damping's solve (alone, and with its diagonal) to 1e-13 κ(J Jᵀ + ε I),
+    the forward error of either backward-stable solve (the plain one's too) on a random J_cam, near-singular
+    ones included."""
     rng = np.random.default_rng(24)
     for i in range(300):
         nv, m = int(rng.integers(6, 8)), int(rng.integers(6, 30))
@@ -346,6 +374,14 @@ def test_the_task_kernels_are_the_plain_forms_on_random_inputs():
         _null_space_damping(H, J_cam, 1e-2)
         _plain_null_damping(H_plain, J_cam, 1e-2)
         kappa = np.linalg.cond(J_cam @ J_cam.T + 1e-9 * np.eye(6))
+        assert np.allclose(H, H_plain, rtol=0, atol=1e-13 * kappa * np.abs(H_plain).max())
+        mu, mu_zoom, mu_null = 10.0 ** rng.uniform(-8, -2, size=3) * (1.0, 1.0, i % 3 != 0)
+        H_plain = H.copy()
+        _damping(H, J_cam, mu, mu_zoom, mu_null)  # the diagonal, then μ_N's term where nv > 6 and μ_N > 0
+        null = nv > 6 and mu_null > 0
+        H_plain += np.diag(np.r_[np.full(nv, mu + mu_null if null else mu), mu_zoom, 0.0])
+        if null:
+            _plain_null_damping(H_plain, J_cam, mu_null)
         assert np.allclose(H, H_plain, rtol=0, atol=1e-13 * kappa * np.abs(H_plain).max())
 
 
