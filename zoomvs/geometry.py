@@ -27,7 +27,7 @@ def rotation_from_rotvec(rotvec: np.ndarray) -> np.ndarray:
 
 def integrate_body_twist(X_WC: np.ndarray, twist_C: np.ndarray, dt: float) -> np.ndarray:
     """Exact SE(3) step X_WC · exp(dt ξ) of a constant body twist ξ = (v, ω) expressed in C."""
-    return X_WC @ pin.exp6(np.asarray(twist_C, dtype=float) * dt).homogeneous
+    return X_WC.dot(pin.exp6(np.asarray(twist_C, dtype=float) * dt).homogeneous)
 
 
 def points_in_frame(X_WC: np.ndarray, points_W: np.ndarray) -> np.ndarray:

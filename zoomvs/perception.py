@@ -139,8 +139,8 @@ class Perception:
         if p_all.shape != (len(self.p_star), 3):
             raise ValueError(f"frame: pixels of shape {np.shape(frame.p)}; expected ({len(self.p_star)}, 2), a row per "
                              f"target point (NaN: not seen)")
-        seen = ~np.isnan(p_all[:, :2]).any(axis=1)
-        points = None if seen.all() else np.flatnonzero(seen)
+        unseen = np.isnan(p_all[:, :2])
+        points = np.flatnonzero(~unseen.any(axis=1)) if unseen.any() else None
         key = self.every_point if points is None else tuple(points.tolist())
         if key not in self.subsets:
             in_use = None if self.last is None else self.last.references
@@ -167,11 +167,13 @@ class Perception:
         if before is None or before.key != view.key:  # a new subset: no feature change to read
             self.estimator.update(DepthObservation(s_tilde=s_tilde, eps_true=view.eps_true, ds_dp=lin.ds_dp))
             return
-        span = slice(before.k, view.k)
         frames = view.k - before.k
         dt = frames * self.dt
-        # the mean twist and zoom rate over the frames (np.mean's sum and division, without its overhead)
-        v, f_rate = np.add.reduce(twists[span]) / frames, np.add.reduce(f_rates[span]) / frames
+        if frames == 1:  # the twist and zoom rate of the step between the frames
+            v, f_rate = twists[before.k], f_rates[before.k]
+        else:  # their means over the frames (np.mean's sum and division, without its overhead)
+            span = slice(before.k, view.k)
+            v, f_rate = np.add.reduce(twists[span]) / frames, np.add.reduce(f_rates[span]) / frames
         W = before.lin.regressor(v[:3])
         if view.points is not None:  # columns of the points not seen are zero: their depths keep their estimates
             W_all = np.zeros((len(W), len(self.p_star)))
@@ -179,4 +181,4 @@ class Perception:
             W = W_all
         self.estimator.update(DepthObservation(
             s_tilde=s_tilde, eps_true=view.eps_true, s_rate=view.space.error(lin.s, before.lin.s) / dt, regressor=W,
-            known_rate=before.lin.J_R @ v[3:] + before.lin.s_f * f_rate, dt=dt, ds_dp=lin.ds_dp))
+            known_rate=before.lin.J_R.dot(v[3:]) + before.lin.s_f * f_rate, dt=dt, ds_dp=lin.ds_dp))

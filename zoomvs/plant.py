@@ -61,5 +61,5 @@ class FreeCameraPlant:
         self.f = float(f)
 
     def step(self, qdot: np.ndarray, f_next: float, dt: float) -> None:
-        self.X_WC = integrate_body_twist(self.X_WC, self.J_cam @ qdot, dt)
+        self.X_WC = integrate_body_twist(self.X_WC, self.J_cam.dot(qdot), dt)
         self.f = lens_stop(f_next, self.f_range)

@@ -114,7 +114,7 @@ class Sensor:
             measured = measured.copy() if measured is p else measured
             measured[~seen] = np.nan
         frame = Frame(measured, f_read, k, eps_true)
-        if k == 0:
+        if k == 0 or self.sensing.latency_frames == 0:
             return frame
         self.in_flight.append(frame)
         return self.in_flight.popleft() if len(self.in_flight) > self.sensing.latency_frames else None
