@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from zoomvs.camera import ZoomCamera, pixel_jacobians
+from zoomvs.camera import ZoomCamera, feature_jacobian, first_order_model, pixel_jacobians
 from zoomvs.errors import ConfigError, GeometryError
 from zoomvs.geometry import integrate_body_twist, points_in_frame
 from zoomvs.spaces import PixelSpace, linearize
@@ -91,3 +91,45 @@ def test_lens_range_and_bad_intrinsics_are_errors():
         cam.check_focal_length(0.06)
     with pytest.raises(ConfigError, match="f_range"):
         ZoomCamera(f_range=(0.05, 0.005))
+
+
+def _random_image(rng, n):
+    """A random camera, focal length and n points in front of it: (camera, K, f, P_C, p)."""
+    cam = ZoomCamera(ku=rng.uniform(1e4, 3e4), kv=rng.uniform(1e4, 3e4), u0=rng.uniform(100, 400), v0=rng.uniform(100, 400),
+                     theta=rng.uniform(1.2, 1.9))
+    f = rng.uniform(0.005, 0.05)
+    P_C = np.column_stack((rng.uniform(-0.5, 0.5, (n, 2)), rng.uniform(0.3, 3.0, n)))
+    return cam, cam.intrinsics(f), f, P_C, cam.project(P_C, f)
+
+
+def test_compiled_intrinsics_projection_and_border_distance_equal_their_plain_forms():
+    """K(f) of eq. 3, p = K P_C / Z and δ against numpy and Python's min/max (to 1e-12, or exactly)."""
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        cam, K, f, P_C, p = _random_image(rng, int(rng.integers(1, 16)))
+        fku = f * cam.ku
+        assert np.array_equal(K, np.array(((fku, -fku / np.tan(cam.theta), cam.u0),
+                                           (0.0, f * cam.kv / np.sin(cam.theta), cam.v0), (0.0, 0.0, 1.0))))
+        plain = (P_C / P_C[:, 2:]).dot(K.T)
+        np.testing.assert_allclose(p, plain, rtol=0, atol=1e-12 * np.abs(plain).max())
+        u, v = p[:, 0].tolist(), p[:, 1].tolist()
+        assert cam.border_distance(p) == min(min(u), min(v), cam.width - max(u), cam.height - max(v))
+
+
+def test_the_compiled_linearization_model_and_feature_jacobian_equal_their_numpy_forms():
+    """(J_1, d, s_f, J_R) = (J_p(1), p − c, D d / f, D J_1[:, 3:]) and (J_p(ε), D J_p(ε)) on random D, to 1e-12."""
+    rng = np.random.default_rng(12)
+    for _ in range(200):
+        n = int(rng.integers(1, 16))
+        _, K, f, _, p = _random_image(rng, n)
+        D = rng.normal(size=(int(rng.integers(1, 40)), 2 * n)) * (rng.random((1, 2 * n)) < 0.7)
+        eps = rng.uniform(0.2, 3.0, n)
+        J_1, d, s_f, J_R = first_order_model(p, K, D, f)
+        d_plain = (p[:, :2] - K[:2, 2]).ravel()
+        np.testing.assert_array_equal(J_1, pixel_jacobians(p, K, np.ones(n)))
+        np.testing.assert_allclose(d, d_plain, rtol=0, atol=1e-12 * np.abs(d_plain).max())
+        for got, plain in ((s_f, D.dot(d_plain) / f), (J_R, D.dot(J_1[:, 3:]))):
+            np.testing.assert_allclose(got, plain, rtol=0, atol=1e-12 * np.abs(plain).max())
+        J_p, J_s = feature_jacobian(p, K, eps, D)
+        np.testing.assert_array_equal(J_p, pixel_jacobians(p, K, eps))
+        np.testing.assert_allclose(J_s, D @ J_p, rtol=0, atol=1e-12 * np.abs(D @ J_p).max())

@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
+from scipy.linalg import lapack
 
 from zoomvs.camera import ZoomCamera
 from zoomvs.errors import ConfigError, GeometryError
@@ -107,10 +108,11 @@ def test_three_point_regressor_matches_spec_formula():
     assert np.allclose(lin.regressor(v), W, atol=1e-12)
 
 
-@pytest.mark.parametrize("references", [(0, 1, 2), (4, 1, 7), (11, 0, 6)])
+@pytest.mark.parametrize("references", [(0, 1, 2), (4, 1, 7), (11, 0, 5)])
 def test_three_point_kernel_is_spec_formula_in_numpy(references, skewed_camera):
     """s = (Q⁻¹ p_k) over the other points and D = C ⊗ Q⁻¹[:, :2], C_kj = δ_kj − q_k[j'] (reference j = r_j'),
-    from dq_k = Q⁻¹ (dp_k − Σ_j q_kj dp_rj) (SPEC §3.1), to 1e-12."""
+    from dq_k = Q⁻¹ (dp_k − Σ_j q_kj dp_rj) (SPEC §3.1), with Q⁻¹ by LAPACK, to 1e-12 (triples the space
+    accepts: a nearly collinear one, such as points 12, 1, 7, loses digits in either form)."""
     space = make_space("three-point", references=references)
     rng = np.random.default_rng(5)
     for _ in range(20):
@@ -124,6 +126,39 @@ def test_three_point_kernel_is_spec_formula_in_numpy(references, skewed_camera):
         C[:, refs] -= q
         assert np.allclose(s, q.ravel(), rtol=0, atol=1e-12 * np.abs(q).max())
         assert np.allclose(D, np.kron(C, Q_inv[:, :2]), rtol=0, atol=1e-12 * np.abs(D).max())
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(4, 16), st.integers(0, 2**32 - 1))
+def test_the_compiled_three_point_sensitivity_equals_its_lapack_form(n, seed):
+    """The kernel's closed-form Q⁻¹ (barycentric coordinates) and its angle row against Q⁻¹ by LAPACK and
+    θ12 = atan2(Δv, Δu) with dθ12 = (Δu dΔv − Δv dΔu) / |Δ|², to 1e-12, on random references the space
+    accepts (normalized condition ≤ 100)."""
+    rng = np.random.default_rng(seed)
+    p = np.column_stack((rng.uniform(0.0, 512.0, (n, 2)), np.ones(n)))
+    references = tuple(int(r) for r in rng.choice(n, 3, replace=False))
+    if normalized_condition(p[list(references)]) > 100:
+        return
+    weight = rng.uniform(0.1, 3.0)
+    s, D = make_space("three-point-angle", references=references, angle_weight=weight).sensitivity(p)
+    refs, others = list(references), [k for k in range(n) if k not in references]
+    Q_inv = lapack.dgesv(p[refs].T, np.eye(3))[2]
+    q = p[others] @ Q_inv.T
+    C = np.eye(n)[others]
+    C[:, refs] -= q
+    (du, dv), (r1, r2) = p[references[1], :2] - p[references[0], :2], references[:2]
+    angle_row = np.zeros(2 * n)
+    angle_row[[2 * r1, 2 * r1 + 1, 2 * r2, 2 * r2 + 1]] = weight * np.array((dv, -du, -dv, du)) / (du * du + dv * dv)
+    s_plain = np.append(q.ravel(), weight * np.arctan2(dv, du))
+    D_plain = np.vstack((np.kron(C, Q_inv[:, :2]), angle_row))
+    np.testing.assert_allclose(s, s_plain, rtol=0, atol=1e-12 * np.abs(s_plain).max())
+    np.testing.assert_allclose(D, D_plain, rtol=0, atol=1e-12 * np.abs(D_plain).max())
+
+
+def test_exactly_collinear_references_are_an_error_of_the_kernel():
+    p = np.array([[10.0, 10.0, 1.0], [20.0, 20.0, 1.0], [40.0, 40.0, 1.0], [5.0, 30.0, 1.0]])
+    with pytest.raises(GeometryError, match=r"reference points are collinear \(Q is singular\)"):
+        make_space("three-point").sensitivity(p)
 
 
 @pytest.mark.parametrize("name", INVARIANT + ["three-point-angle"])
@@ -318,6 +353,7 @@ def test_the_compiled_normalized_point_sensitivity_equals_its_plain_form(n, seed
 
     rng = np.random.default_rng(seed)
     p = np.column_stack((rng.uniform(0.0, 512.0, (n, 2)), np.ones(n)))
+    assume(np.linalg.cond(np.cov(p[:, :2].T)) < 1e4)  # nearly collinear points lose digits in either form
     _, T_inv = reversed_cholesky(p.T @ p / n)
     D_plain, X_plain = _moment_sensitivity_by_broadcasting(p)
     D, X = normalized_point_sensitivity(p.dot(T_inv.T), T_inv)

@@ -2,6 +2,10 @@
 
 Conventions: camera frame x right, y down, z along the optical axis; normalized point m = P_C / Z,
 inverse depth ε = 1/Z, pixel point p = K m. Twists v_c = (v, ω) are expressed in the camera frame.
+
+The compiled kernels that build on :func:`pixel_jacobians` (the linearization's first-order model and
+the feature Jacobian Ĵ = D J_p) live here with it: numba's cache does not see a change to a kernel that
+another file's cached kernel calls.
 """
 
 from __future__ import annotations
@@ -52,9 +56,7 @@ class ZoomCamera:
 
     def intrinsics(self, f: float) -> np.ndarray:
         """K(f), 3×3 upper triangular (eq. 3)."""
-        fku = f * self.ku
-        return np.array(((fku, -fku / math.tan(self.theta), self.u0), (0.0, f * self.kv / math.sin(self.theta), self.v0),
-                         (0.0, 0.0, 1.0)))
+        return _intrinsics(f, self.ku, self.kv, self.u0, self.v0, self.theta)
 
     def intrinsics_rate(self) -> np.ndarray:
         """∂K/∂f (independent of f)."""
@@ -64,12 +66,13 @@ class ZoomCamera:
     def project(self, points_C: np.ndarray, f: float, K: np.ndarray | None = None) -> np.ndarray:
         """Homogeneous pixel points p = K P_C / Z (n×3), K = K(f) unless given; raises if a point is not
         in front of the camera."""
-        Z = points_C[:, 2]
-        if min(Z.tolist()) <= 1e-9:
+        p, nearest = _project(points_C, self.intrinsics(f) if K is None else K)
+        if nearest <= 1e-9:
+            Z = points_C[:, 2]
             behind = np.flatnonzero(Z <= 1e-9)
             which = ", ".join(f"{i + 1} (Z = {Z[i]:.3g} m)" for i in behind)
             raise GeometryError(f"point{'s' if len(behind) > 1 else ''} {which} {'are' if len(behind) > 1 else 'is'} behind the camera")
-        return (points_C / Z[:, None]).dot((self.intrinsics(f) if K is None else K).T)
+        return p
 
     def inside(self, p: np.ndarray) -> np.ndarray:
         """Boolean mask of the points with 0 ≤ u ≤ W and 0 ≤ v ≤ H (p: (..., 2) or (..., 3) pixels)."""
@@ -78,18 +81,50 @@ class ZoomCamera:
 
     def border_distance(self, p: np.ndarray) -> float:
         """δ = min over all points of min(u, v, W − u, H − v) (px); negative when a point is outside."""
-        u, v = p[:, 0].tolist(), p[:, 1].tolist()
-        return float(min(min(u), min(v), self.width - max(u), self.height - max(v)))
+        return _border_distance(p, self.width, self.height)
 
 
 @njit(cache=True)
-def interaction_matrix(x: float, y: float, eps: float) -> np.ndarray:
+def _intrinsics(f: float, ku: float, kv: float, u0: float, v0: float, theta: float) -> np.ndarray:
+    """K(f) of eq. (3)."""
+    K = np.zeros((3, 3))
+    K[0, 0], K[0, 1], K[0, 2] = f * ku, -f * ku / math.tan(theta), u0
+    K[1, 1], K[1, 2], K[2, 2] = f * kv / math.sin(theta), v0, 1.0
+    return K
+
+
+@njit(cache=True, error_model="numpy")
+def _project(points_C: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, float]:
+    """(p, Z_min): p_i = K m_i with m_i = P_i / Z_i (n×3), and the nearest depth (the caller refuses
+    Z ≤ 0; numpy's error model: a division by Z = 0 gives inf, not an exception)."""
+    p = np.empty((points_C.shape[0], 3))
+    nearest = math.inf
+    for i in range(points_C.shape[0]):
+        Z = points_C[i, 2]
+        nearest = min(nearest, Z)
+        x, y = points_C[i, 0] / Z, points_C[i, 1] / Z
+        for r in range(3):
+            p[i, r] = K[r, 0] * x + K[r, 1] * y + K[r, 2]
+    return p, nearest
+
+
+@njit(cache=True)
+def _border_distance(p: np.ndarray, width: float, height: float) -> float:
+    """min over the points of min(u, v, W − u, H − v)."""
+    delta = math.inf
+    for i in range(p.shape[0]):
+        delta = min(delta, p[i, 0], p[i, 1], width - p[i, 0], height - p[i, 1])
+    return delta
+
+
+@njit(cache=True)
+def interaction_matrix(x: float, y: float, eps: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """L(m, ε) of the normalized point m = (x, y, 1) at inverse depth ε, its two rows (the third is zero):
 
     L = [[−ε, 0, ε x, x y, −(1+x²), y], [0, −ε, ε y, 1+y², −x y, −x]].
     """
-    return np.array(((-eps, 0.0, eps * x, x * y, -(1.0 + x * x), y),
-                     (0.0, -eps, eps * y, 1.0 + y * y, -x * y, -x)))
+    return ((-eps, 0.0, eps * x, x * y, -(1.0 + x * x), y),
+            (0.0, -eps, eps * y, 1.0 + y * y, -x * y, -x))
 
 
 @njit(cache=True)
@@ -104,5 +139,44 @@ def pixel_jacobians(p: np.ndarray, K: np.ndarray, eps: np.ndarray) -> np.ndarray
         L = interaction_matrix(x, y, eps[i])
         for r in range(2):
             for c in range(6):
-                J[2 * i + r, c] = K[r, 0] * L[0, c] + K[r, 1] * L[1, c]
+                J[2 * i + r, c] = K[r, 0] * L[0][c] + K[r, 1] * L[1][c]
     return J
+
+
+@njit(cache=True)
+def feature_jacobian(p: np.ndarray, K: np.ndarray, eps: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(J_p, D J_p): the stacked pixel Jacobians at ε (:func:`pixel_jacobians`) and the feature Jacobian
+    Ĵ(ε) = D J_p (m×6) of features with pixel sensitivity D = ∂s/∂p (m×2n)."""
+    J_p = pixel_jacobians(p, K, eps)
+    return J_p, _product(D, J_p)
+
+
+@njit(cache=True)
+def first_order_model(p: np.ndarray, K: np.ndarray, D: np.ndarray, f: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(J_1, d, s_f, J_R) of features with pixel sensitivity D (m×2n) at the pixels p seen with K = K(f)
+    (:mod:`zoomvs.spaces.base`): J_1 the pixel Jacobians at unit inverse depth, d = p − c (c = (u0, v0)),
+    s_f = D d / f and J_R = D J_1[:, 3:]."""
+    J_1 = pixel_jacobians(p, K, np.ones(p.shape[0]))
+    d = np.empty(2 * p.shape[0])
+    for i in range(p.shape[0]):
+        d[2 * i], d[2 * i + 1] = p[i, 0] - K[0, 2], p[i, 1] - K[1, 2]
+    s_f = np.empty(D.shape[0])
+    for a in range(D.shape[0]):
+        total = 0.0
+        for j in range(D.shape[1]):
+            total += D[a, j] * d[j]
+        s_f[a] = total / f
+    return J_1, d, s_f, _product(D, J_1[:, 3:])
+
+
+@njit(cache=True)
+def _product(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A B (A with the few columns of B: no BLAS call, whose dispatch costs more here)."""
+    AB = np.empty((A.shape[0], B.shape[1]))
+    for i in range(A.shape[0]):
+        for k in range(B.shape[1]):
+            total = 0.0
+            for j in range(A.shape[1]):
+                total += A[i, j] * B[j, k]
+            AB[i, k] = total
+    return AB

@@ -64,9 +64,9 @@ def step_input(obs: Observation, s_tilde: np.ndarray, eps_hat: np.ndarray, J_cam
     """The controller's input for an observation and a depth estimate (of every point), ``t`` s after the
     servo started; ``f_star`` = f̂*, the encoder's reading of the desired image's f. δ is the points'
     margin, or UNSEEN while a point is out of view (the zoom policy then zooms out)."""
-    J_p = obs.lin.pixel_jacobian(eps_hat if obs.points is None else eps_hat[obs.points])
+    J_p, J_s = obs.lin.jacobians(eps_hat if obs.points is None else eps_hat[obs.points])
     delta = model.border_distance(obs.p) if obs.points is None else UNSEEN
-    J_s, s_f = obs.lin.ds_dp @ J_p, obs.lin.s_f
+    s_f = obs.lin.s_f
     f_home = f_star if obs.space.needs_desired_zoom(s_tilde) else None
     weights = obs.space.task_weights(s_tilde)
     if weights is not None:  # the task's metric G: the controllers track G ṡ = −λ G s̃

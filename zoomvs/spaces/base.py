@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import pixel_jacobians
+from ..camera import feature_jacobian, first_order_model, pixel_jacobians
 
 
 class FeatureSpace(ABC):
@@ -97,7 +97,11 @@ class Linearization:
 
     def jacobian(self, eps: np.ndarray) -> np.ndarray:
         """Ĵ(ε) = D J_p(ε) (m×6), twist order (v, ω)."""
-        return self.ds_dp.dot(self.pixel_jacobian(eps))
+        return feature_jacobian(self.p, self.K, eps, self.ds_dp)[1]
+
+    def jacobians(self, eps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(J_p(ε), Ĵ(ε) = D J_p(ε)): the pixel Jacobians and the feature Jacobian (m×6)."""
+        return feature_jacobian(self.p, self.K, eps, self.ds_dp)
 
     def regressor(self, v: np.ndarray) -> np.ndarray:
         """W(v) (m×n), column i = D_i K L_t(m_i) v: the translational feature velocity is W(v) ε."""
@@ -109,10 +113,8 @@ def linearize(space: FeatureSpace, p: np.ndarray, K: np.ndarray, f: float) -> Li
     """Evaluate s and its model at pixel points p seen with intrinsics K = K(f) (zoom encoder). A space
     that reads K̂(f) adds its own ∂s/∂f at fixed p to s_f."""
     s, D = space.sensitivity(p, K)
-    J_1 = pixel_jacobians(p, K, np.ones(len(p)))
-    d = (p[:, :2] - K[:2, 2]).ravel()
-    s_f = D.dot(d) / f
+    J_1, d, s_f, J_R = first_order_model(p, K, D, f)
     explicit = space.zoom_derivative(s, f)
     if explicit is not None:
         s_f += explicit
-    return Linearization(s=s, ds_dp=D, J_1=J_1, d=d, J_R=D.dot(J_1[:, 3:]), s_f=s_f, p=p, K=K)
+    return Linearization(s=s, ds_dp=D, J_1=J_1, d=d, J_R=J_R, s_f=s_f, p=p, K=K)

@@ -16,13 +16,9 @@ import math
 
 import numpy as np
 from numba import njit
-from scipy.linalg import lapack
 
 from ..errors import GeometryError
 from .base import FeatureSpace, angle_last_error
-
-_EYE3 = np.eye(3)
-
 
 def normalized_condition(points: np.ndarray) -> float:
     """Condition number of [p1 p2 p3] after Hartley normalization (centroid at 0, mean distance √2):
@@ -34,35 +30,53 @@ def normalized_condition(points: np.ndarray) -> float:
     return float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
 
 
-def _inverse(Q: np.ndarray) -> np.ndarray:
-    """Q⁻¹ through LAPACK directly (numpy's wrapper costs more than the 3×3 solve)."""
-    _, _, Q_inv, info = lapack.dgesv(Q, _EYE3)
-    if info != 0:
-        raise GeometryError("three-point space: the reference points are collinear (Q is singular)")
-    return Q_inv
+@njit(cache=True)
+def _area(p: np.ndarray, i: int, j: int, k: int) -> float:
+    """Δ(p_i, p_j, p_k) = (p_j − p_i) × (p_k − p_i), twice the signed area of the triangle."""
+    return (p[j, 0] - p[i, 0]) * (p[k, 1] - p[i, 1]) - (p[k, 0] - p[i, 0]) * (p[j, 1] - p[i, 1])
 
 
 @njit(cache=True)
-def _coordinates(p: np.ndarray, references: tuple[int, int, int], Q_inv: np.ndarray, extra: int) -> tuple[np.ndarray, np.ndarray]:
-    """(s, D) with s = (q_k) over the points k that are not references (in order), q_k = Q⁻¹ p_k, and
-    D = ∂s/∂p from dq_k = Q⁻¹ (dp_k − Σ_j q_kj dp_rj) (dp's third entry is 0, so only Q⁻¹[:, :2] enters);
-    ``extra`` rows (zero) are left after them."""
+def _sensitivity(p: np.ndarray, references: tuple[int, int, int], angle_weight: float,
+                 with_angle: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(s, D) with s = (q_k) over the points k that are not references (in order), then w θ12 if
+    ``with_angle``; q_k = Q⁻¹ p_k and D = ∂s/∂p from dq_k = Q⁻¹ (dp_k − Σ_j q_kj dp_rj) (dp's third entry
+    is 0, so only Q⁻¹[:, :2] enters) and dθ12 = (Δu dΔv − Δv dΔu) / (Δu² + Δv²), Δ = p_r2 − p_r1.
+
+    Q⁻¹ = adj(Q) / det Q in closed form: Q's third row is (1, 1, 1), so with (a, b, c) the references in
+    cyclic order, Q⁻¹'s row a is (v_b − v_c, u_c − u_b, u_b v_c − u_c v_b) / det Q and q_k are the
+    barycentric coordinates of p_k in the reference triangle, q_ka = Δ(p_k, p_b, p_c) / Δ(p_a, p_b, p_c)
+    with Δ(x, y, z) = (y − x) × (z − x) (evaluated as such: differences of pixels, not of their products)."""
     n = p.shape[0]
     m = 3 * (n - 3)
-    s = np.empty(m + extra)
-    D = np.zeros((m + extra, 2 * n))
+    r = references
+    det = _area(p, r[0], r[1], r[2])
+    if det == 0.0:
+        raise GeometryError("three-point space: the reference points are collinear (Q is singular)")
+    Q_inv = np.empty((3, 2))  # its first two columns: dp's third entry is 0
+    for a in range(3):
+        b, c = r[(a + 1) % 3], r[(a + 2) % 3]
+        Q_inv[a, 0], Q_inv[a, 1] = (p[b, 1] - p[c, 1]) / det, (p[c, 0] - p[b, 0]) / det
+    s = np.empty(m + 1 if with_angle else m)
+    D = np.zeros((len(s), 2 * n))
     row = 0
     for k in range(n):
-        if k == references[0] or k == references[1] or k == references[2]:
+        if k == r[0] or k == r[1] or k == r[2]:
             continue
         for a in range(3):
-            s[row + a] = Q_inv[a, 0] * p[k, 0] + Q_inv[a, 1] * p[k, 1] + Q_inv[a, 2] * p[k, 2]
+            s[row + a] = _area(p, k, r[(a + 1) % 3], r[(a + 2) % 3]) / det
         for a in range(3):
             for c in range(2):
                 D[row + a, 2 * k + c] = Q_inv[a, c]
                 for j in range(3):
-                    D[row + a, 2 * references[j] + c] = -s[row + j] * Q_inv[a, c]
+                    D[row + a, 2 * r[j] + c] = -s[row + j] * Q_inv[a, c]
         row += 3
+    if with_angle:
+        r1, r2 = r[0], r[1]
+        du, dv = p[r2, 0] - p[r1, 0], p[r2, 1] - p[r1, 1]
+        s[m] = angle_weight * math.atan2(dv, du)
+        w = angle_weight / (du * du + dv * dv)
+        D[m, 2 * r1], D[m, 2 * r1 + 1], D[m, 2 * r2], D[m, 2 * r2 + 1] = w * dv, -w * du, -w * dv, w * du
     return s, D
 
 
@@ -91,26 +105,11 @@ class ThreePointSpace(FeatureSpace):
                 f"reference points {a}, {b}, {c} are collinear or nearly so in the {image} image "
                 f"(condition number {cond:.3g} > {self.max_condition:g}); choose other reference points")
 
-    def _angle(self, p: np.ndarray) -> tuple[float, float, float]:
-        """(θ12, Δu, Δv) of the segment p_r1 → p_r2."""
-        (u1, v1, _), (u2, v2, _) = p[self.references[0]].tolist(), p[self.references[1]].tolist()
-        du, dv = u2 - u1, v2 - v1
-        return math.atan2(dv, du), du, dv
-
     def features(self, p: np.ndarray, K: np.ndarray | None = None) -> np.ndarray:
         return self.sensitivity(p)[0]
 
     def sensitivity(self, p: np.ndarray, K: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        s, D = _coordinates(p, self.references, _inverse(p[list(self.references)].T), int(self.with_angle))
-        if not self.with_angle:
-            return s, D
-        # θ12 = atan2(Δv, Δu): dθ12 = (Δu dΔv − Δv dΔu) / (Δu² + Δv²), Δ = p_r2 − p_r1
-        theta, du, dv = self._angle(p)
-        s[-1] = self.angle_weight * theta
-        w = self.angle_weight / (du * du + dv * dv)
-        r1, r2 = 2 * self.references[0], 2 * self.references[1]
-        D[-1, r1], D[-1, r1 + 1], D[-1, r2], D[-1, r2 + 1] = w * dv, -w * du, -w * dv, w * du
-        return s, D
+        return _sensitivity(p, self.references, self.angle_weight, self.with_angle)
 
     def error(self, s: np.ndarray, s_star: np.ndarray) -> np.ndarray:
         return angle_last_error(s, s_star, self.angle_weight) if self.with_angle else s - s_star
