@@ -16,14 +16,12 @@ from .layout import Layout
 
 
 @njit(cache=True)
-def _visibility_rows(J_p: np.ndarray, J_cam: np.ndarray, dp_dlnf: np.ndarray, p: np.ndarray, delta: float,
-                     width: float, height: float, alpha: float, nx: int) -> tuple[np.ndarray, np.ndarray]:
-    """(G, h) of the rows −ḣ − σ ≤ α h over x = [q̇, ζ, σ], rows ordered (point i, near/far side, c ∈ {u, v}):
-    near h = p_ic − δ (ḣ = ṗ_ic), far h = size_c − δ − p_ic (ḣ = −ṗ_ic), size = (W, H), with
-    ṗ_ic = (J_p J_cam)_(2i+c) q̇ + (∂p_ic/∂ln f) ζ."""
+def _visibility_rows(G: np.ndarray, h: np.ndarray, J_p: np.ndarray, J_cam: np.ndarray, dp_dlnf: np.ndarray,
+                     p: np.ndarray, delta: float, width: float, height: float, alpha: float) -> None:
+    """G (4n × (nv + 2)) and h (4n) of the rows −ḣ − σ ≤ α h over x = [q̇, ζ, σ], in place, rows ordered
+    (point i, near/far side, c ∈ {u, v}): near h = p_ic − δ (ḣ = ṗ_ic), far h = size_c − δ − p_ic
+    (ḣ = −ṗ_ic), size = (W, H), with ṗ_ic = (J_p J_cam)_(2i+c) q̇ + (∂p_ic/∂ln f) ζ."""
     n, nv = p.shape[0], J_cam.shape[1]
-    G = np.zeros((4 * n, nx))
-    h = np.empty(4 * n)
     size = (width, height)
     for i in range(n):
         for c in range(2):
@@ -37,7 +35,6 @@ def _visibility_rows(J_p: np.ndarray, J_cam: np.ndarray, dp_dlnf: np.ndarray, p:
             G[near, nv + 1] = G[far, nv + 1] = -1.0
             h[near] = alpha * (p[i, c] - delta)
             h[far] = alpha * (size[c] - delta - p[i, c])
-    return G, h
 
 
 @dataclass(frozen=True)
@@ -63,8 +60,11 @@ class VisibilityBarrier:
 
     def rows(self, inp: StepInput, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
         """(G, h), G x ≤ h: four rows per point (:func:`_visibility_rows`)."""
-        return _visibility_rows(inp.J_p, inp.J_cam, inp.dp_dlnf, inp.p, self.delta_min + self.buffer, self.width,
-                                self.height, self.alpha, lay.nx)
+        rows = 4 * len(inp.p)
+        G, h = np.empty((rows, lay.nx)), np.empty(rows)
+        _visibility_rows(G, h, inp.J_p, inp.J_cam, inp.dp_dlnf, inp.p, self.delta_min + self.buffer, self.width,
+                         self.height, self.alpha)
+        return G, h
 
     def constrain(self, box: np.ndarray, inp: StepInput, lay: Layout) -> tuple[np.ndarray, np.ndarray]:
         box[1, lay.sigma] = np.inf  # 0 ≤ σ

@@ -53,12 +53,13 @@ from .tasks import FeatureTask
 
 
 @lru_cache(maxsize=8)
-def _box_template(lay: Layout) -> np.ndarray:
-    """(lb, ub) rows over x before the constraint families narrow them: free, but the slack σ ∈ [0, 0]
-    (its barrier opens it to σ ≥ 0); read-only."""
-    box = np.array(((-np.inf,) * lay.nx, (np.inf,) * lay.nx))
-    if lay.slack:
-        box[:, lay.sigma] = 0.0
+def _box_template(nx: int, sigma: int | None) -> np.ndarray:
+    """(lb, ub) rows over x (nx coordinates) before the constraint families narrow them: free, but the slack
+    x_σ ∈ [0, 0] if there is one (its barrier opens it to σ ≥ 0); read-only. Keyed on integers, which
+    hash without a Python call."""
+    box = np.array(((-np.inf,) * nx, (np.inf,) * nx))
+    if sigma is not None:
+        box[:, sigma] = 0.0
     box.flags.writeable = False
     return box
 
@@ -152,10 +153,10 @@ def _ratio_bound(R: np.ndarray) -> float:
 @njit(cache=True)
 def _decoupled_stage(J: np.ndarray, Js: np.ndarray, s_f: np.ndarray, f: float, H2: np.ndarray, c2: np.ndarray,
                      x1: np.ndarray, lb: np.ndarray, ub: np.ndarray, G: np.ndarray, h: np.ndarray,
-                     tolerance: float) -> tuple[np.ndarray, bool]:
-    """Stage 2 in closed form where its variables decouple: (x, True), x on the box, or (·, False) where the
-    structure does not hold (x is then no answer: :meth:`QPController.second_stage` follows). The
-    structure, certified at ``_MARGIN`` from the rank cut:
+                     tolerance: float, x: np.ndarray) -> bool:
+    """Stage 2 in closed form where its variables decouple: True and the answer x (x₁* on entry) on the box,
+    or False where the structure does not hold (x is then no answer: :meth:`QPController.second_stage`
+    follows). The structure, certified at ``_MARGIN`` from the rank cut:
 
     - Ĵ (m × 6, m ≥ 6) and J_camᵀ (nv × 6, nv ∈ {6, 7}) have full column rank, and the product of the lower
       bounds of (σ_6/σ_1)(Ĵ) and (σ_6/σ_1)(J_cam) (:func:`_ratio_bound`) is ≥ 100 × the cut; as
@@ -175,12 +176,11 @@ def _decoupled_stage(J: np.ndarray, Js: np.ndarray, s_f: np.ndarray, f: float, H
     nv = J.shape[1]
     nz = nv + 1
     m, nx = G.shape
-    x = x1.copy()
     if J.shape[0] != 6 or (nv != 6 and nv != 7) or Js.shape[0] < 6 or not H2[nv, nv] > 0:
-        return x, False
+        return False
     for i in range(nz):
         if lb[i] == ub[i] or (i < nv and H2[i, nv] != 0.0):
-            return x, False
+            return False
     Vc, Rc = _householder(J.T)
     bound = _ratio_bound(Rc) * _ratio_bound(_householder(Js)[1])
     B2 = 0.0  # ‖Ĵ J_cam‖_F²
@@ -194,7 +194,7 @@ def _decoupled_stage(J: np.ndarray, Js: np.ndarray, s_f: np.ndarray, f: float, H
     for i in range(len(s_f)):
         zoom2 += f * f * s_f[i] * s_f[i]
     if not (bound >= _MARGIN * _RANK_TOLERANCE and 6.0 * zoom2 <= _ROUNDING ** 2 * B2):
-        return x, False
+        return False
     g = np.empty(nz)  # the gradient at x₁* over (q̇, ζ)
     for i in range(nz):
         t = c2[i]
@@ -222,7 +222,7 @@ def _decoupled_stage(J: np.ndarray, Js: np.ndarray, s_f: np.ndarray, f: float, H
                 t += G[i, j] * n[j]
                 scale += abs(G[i, j])
             if not abs(t) <= _ROUNDING * scale:
-                return x, False
+                return False
         P, q = 0.0, 0.0
         lo, hi = -np.inf, np.inf  # α's interval
         for i in range(nv):
@@ -235,7 +235,7 @@ def _decoupled_stage(J: np.ndarray, Js: np.ndarray, s_f: np.ndarray, f: float, H
                 down, up = min(lb[i] - x1[i], 0.0) / n[i], max(ub[i] - x1[i], 0.0) / n[i]
                 lo, hi = max(lo, min(down, up)), min(hi, max(down, up))
         if not P > 0:
-            return x, False
+            return False
         alpha = min(max(-q / P, lo), hi)
         for i in range(nv):
             x[i] += alpha * n[i]
@@ -249,13 +249,19 @@ def _decoupled_stage(J: np.ndarray, Js: np.ndarray, s_f: np.ndarray, f: float, H
         for j in range(nx):
             t += G[i, j] * x[j]
         worst = max(worst, t)
-    return x, worst <= tolerance
+    return worst <= tolerance
 
 
 @njit(cache=True)
-def _active(x: np.ndarray, G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> tuple[int, np.ndarray]:
-    """(rows of G x ≤ h active at x: h − G x < 1e-7 (1 + |h|); for each coordinate, whether it sits on a
-    bound: |x − lb| or |x − ub| ≤ 1e-9 (1 + |bound|))."""
+def _on_bound(v: float, lb: float, ub: float) -> bool:
+    """|v − lb| or |v − ub| ≤ 1e-9 (1 + |bound|)."""
+    return abs(v - lb) <= 1e-9 * (1.0 + abs(lb)) or abs(v - ub) <= 1e-9 * (1.0 + abs(ub))
+
+
+@njit(cache=True)
+def _active(x: np.ndarray, G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.ndarray, nv: int) -> tuple[int, int, bool]:
+    """(rows of G x ≤ h active at x: h − G x < 1e-7 (1 + |h|); joints x_i, i < nv, on a bound
+    (:func:`_on_bound`); whether ζ = x_nv is on one)."""
     active = 0
     for r in range(G.shape[0]):
         slack = h[r]
@@ -263,10 +269,10 @@ def _active(x: np.ndarray, G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.
             slack -= G[r, i] * x[i]
         if slack < 1e-7 * (1.0 + abs(h[r])):
             active += 1
-    at_bound = np.empty(len(x), dtype=np.bool_)
-    for i in range(len(x)):
-        at_bound[i] = abs(x[i] - lb[i]) <= 1e-9 * (1.0 + abs(lb[i])) or abs(x[i] - ub[i]) <= 1e-9 * (1.0 + abs(ub[i]))
-    return active, at_bound
+    joints = 0
+    for i in range(nv):
+        joints += _on_bound(x[i], lb[i], ub[i])
+    return active, joints, _on_bound(x[nv], lb[nv], ub[nv])
 
 
 @dataclass
@@ -329,7 +335,7 @@ class QPController:
             self._stage_two = (H2, c2)
         for term in first:
             term.contribute(H, c, inp, lay)
-        box = _box_template(lay).copy()  # rows lb, ub
+        box = _box_template(lay.nx, lay.sigma).copy()  # rows lb, ub
         G = h = None
         for family in self._families:
             rows = family.constrain(box, inp, lay)
@@ -343,8 +349,9 @@ class QPController:
         lay = self._layout
         H2, c2 = self._stage_two
         G, h = (problem.G, problem.h) if problem.G is not None else (np.empty((0, lay.nx)), np.empty(0))
-        x, decoupled = _decoupled_stage(inp.J_cam, inp.J_s, inp.s_f, inp.f, H2, c2, x1, problem.lb, problem.ub,
-                                        G, h, _TOLERANCE)
+        x = x1.copy()
+        decoupled = _decoupled_stage(inp.J_cam, inp.J_s, inp.s_f, inp.f, H2, c2, x1, problem.lb, problem.ub, G, h,
+                                     _TOLERANCE, x)
         return x if decoupled else None
 
     def second_stage(self, problem: QPProblem, x1: np.ndarray, inp: StepInput) -> tuple[QPProblem, np.ndarray] | None:
@@ -424,13 +431,12 @@ class QPController:
         """The command of a solution x over [q̇, ζ, σ], with the diagnostics read from its problem
         (:func:`_active`: its active rows and the coordinates at a bound)."""
         lay = self.layout(inp.J_cam.shape[1])
-        G = problem.G if problem.G is not None else np.zeros((0, len(x)))
-        h = problem.h if problem.h is not None else np.zeros(0)
-        active_rows, at_bound = _active(x, G, h, problem.lb, problem.ub)
-        joints_at_bound = int(at_bound[lay.qdot].sum()) if self.joint_limits is not None else 0
+        G, h = (problem.G, problem.h) if problem.G is not None else (np.empty((0, lay.nx)), np.empty(0))
+        active_rows, joints_at_bound, zoom_limited = _active(x, G, h, problem.lb, problem.ub, lay.nv)
         xs = x.tolist()
         return Command(qdot=x[lay.qdot].copy(), f_rate=xs[lay.zeta] * inp.f, slack=xs[lay.sigma] if lay.slack else 0.0,
-                       active_rows=active_rows, limits_active=joints_at_bound, zoom_limited=bool(at_bound[lay.zeta]))
+                       active_rows=active_rows, limits_active=joints_at_bound if self.joint_limits is not None else 0,
+                       zoom_limited=zoom_limited)
 
     def command(self, inp: StepInput) -> Command:
         problem, x, solver, failures, elapsed = self.solve(inp)

@@ -92,23 +92,21 @@ def _daqp(problem: QPProblem, options: dict) -> tuple[np.ndarray | None, str]:
     n, G = len(problem.q), problem.G
     G, h = (G, problem.h) if G is not None else (np.empty((0, n)), _NONE)
     lb, ub = (problem.lb, problem.ub) if problem.lb is not None else (_NONE, _NONE)
-    bupper, blower = _daqp_bounds(lb, ub, h)
-    x, _, exitflag, _ = daqp.solve(problem.P, problem.q, G, bupper, blower, np.zeros(len(bupper), dtype=np.intc),
-                                   **options)
+    b = np.empty((2, len(lb) + len(h)))  # rows bupper, blower
+    _daqp_bounds(lb, ub, h, b)
+    x, _, exitflag, _ = daqp.solve(problem.P, problem.q, G, b[0], b[1], np.zeros(b.shape[1], dtype=np.intc), **options)
     return (x, "") if exitflag > 0 else (None, f"exit flag {exitflag}")
 
 
 @njit(cache=True)
-def _daqp_bounds(lb: np.ndarray, ub: np.ndarray, h: np.ndarray) -> np.ndarray:
-    """daqp's (bupper, blower) as the rows of one array, for lb ≤ x ≤ ub (empty: no bounds) and G x ≤ h:
-    the bounds first, then the rows with their lower side free (−``_DAQP_FREE``)."""
-    ms, m = len(lb), len(h)
-    b = np.empty((2, ms + m))
+def _daqp_bounds(lb: np.ndarray, ub: np.ndarray, h: np.ndarray, b: np.ndarray) -> None:
+    """daqp's (bupper, blower) as the rows of b (2 × (len(lb) + len(h))), in place, for lb ≤ x ≤ ub (empty:
+    no bounds) and G x ≤ h: the bounds first, then the rows with their lower side free (−``_DAQP_FREE``)."""
+    ms = len(lb)
     for i in range(ms):
         b[0, i], b[1, i] = ub[i], lb[i]
-    for i in range(m):
+    for i in range(len(h)):
         b[0, ms + i], b[1, ms + i] = h[i], -_DAQP_FREE
-    return b
 
 
 def _scalar(problem: QPProblem) -> np.ndarray | None:

@@ -136,7 +136,7 @@ def test_fallback_solver_is_recorded(monkeypatch):
     assert cmd.solver == "proxqp" and cmd.solver_failures == 1  # strict: daqp failed in stage 1, stage 2 decouples
     import zoomvs.control.qp as qp_module
 
-    monkeypatch.setattr(qp_module, "_decoupled_stage", lambda *args: (None, False))  # stage 2 through the solvers
+    monkeypatch.setattr(qp_module, "_decoupled_stage", lambda *args: False)  # stage 2 through the solvers
     cmd = controller.command(inp)
     assert cmd.solver == "proxqp" and cmd.solver_failures == 2  # daqp failed in both stages
     cmd = dataclasses.replace(controller, priority="weighted").command(inp)

@@ -121,7 +121,8 @@ def test_the_bounds_kernels_are_the_plain_forms():
         lb, ub, h = rng.normal(size=n) - 1.0, rng.normal(size=n) + 1.0, rng.normal(size=m)
         if i % 3 == 0:
             lb, ub = np.empty(0), np.empty(0)
-        b = solver_module._daqp_bounds(lb, ub, h)
+        b = np.full((2, len(lb) + m), np.nan)  # every entry written
+        solver_module._daqp_bounds(lb, ub, h, b)
         assert np.array_equal(b[0], np.concatenate((ub, h)))
         assert np.array_equal(b[1], np.concatenate((lb, np.full(m, -1e30))))
         v_max = rng.uniform(0.1, 3.0, n)
@@ -265,6 +266,12 @@ def _random_decoupled_problem(rng: np.random.Generator, nv: int) -> dict:
                 lb=lb, ub=ub, G=G, h=h)
 
 
+def _decoupled(a: dict) -> tuple[np.ndarray, bool]:
+    """:func:`_decoupled_stage` on the arguments ``a`` at the solver's tolerance: (x, whether it decoupled)."""
+    x = a["x1"].copy()
+    return x, _decoupled_stage(*a.values(), 1e-7, x)
+
+
 def _plain_decoupled(a: dict) -> np.ndarray:
     """Stage 2 of the same problem the plain way: N from the SVD of A = [Ĵ J_cam | f s_f] (the 1e-10 cut),
     the QP in z through qpsolvers' daqp, x = x₁ + N z onto the box."""
@@ -289,7 +296,7 @@ def test_the_decoupled_stage_two_is_the_plain_one_on_random_problems(nv):
     rng = np.random.default_rng(22 + nv)
     for _ in range(300):
         a = _random_decoupled_problem(rng, nv)
-        x, decoupled = _decoupled_stage(*a.values(), 1e-7)
+        x, decoupled = _decoupled(a)
         assert decoupled and _agree(x, _plain_decoupled(a))
 
 
@@ -308,11 +315,11 @@ def test_the_decoupled_stage_two_declines_where_its_structure_does_not_hold():
         a = _random_decoupled_problem(rng, 7)
         while len(a["h"]) == 0:
             a = _random_decoupled_problem(rng, 7)
-        assert _decoupled_stage(*a.values(), 1e-7)[1], label
+        assert _decoupled(a)[1], label
         change(a)
-        assert not _decoupled_stage(*a.values(), 1e-7)[1], label
+        assert not _decoupled(a)[1], label
     for nv in (5, 8):  # J_cam of rank 5, or two joint directions: not decoupled
-        assert not _decoupled_stage(*_random_decoupled_problem(rng, nv).values(), 1e-7)[1]
+        assert not _decoupled(_random_decoupled_problem(rng, nv))[1]
 
 
 @pytest.mark.parametrize("name", ["panda-qp-margin", "panda-qp-lens-limit", "ur5-qp-outside"])
@@ -451,13 +458,15 @@ def test_the_visibility_rows_kernel_is_the_plain_form():
         cases.append((inp.J_p, inp.J_cam, inp.dp_dlnf, inp.p, b.delta_min + b.buffer, b.width, b.height, b.alpha,
                       controller.layout(inp.J_cam.shape[1]).nx))
     for args in cases:
-        (G, h), (G_plain, h_plain) = _visibility_rows(*args), _plain_visibility_rows(*args)
+        G_plain, h_plain = _plain_visibility_rows(*args)
+        G, h = np.full_like(G_plain, np.nan), np.full_like(h_plain, np.nan)  # every entry written
+        _visibility_rows(G, h, *args[:-1])
         assert np.allclose(G, G_plain, rtol=0, atol=1e-12 * np.abs(G_plain).max())
         assert np.allclose(h, h_plain, rtol=0, atol=1e-12 * np.abs(h_plain).max())
 
 
 def test_the_compiled_active_set_count_equals_its_plain_form():
-    """decode's diagnostics (active rows h − G x < 1e-7 (1 + |h|), coordinates within 1e-9 (1 + |bound|) of
+    """decode's diagnostics (active rows h − G x < 1e-7 (1 + |h|), joints and ζ within 1e-9 (1 + |bound|) of
     a bound) by the kernel and by numpy, on random problems with rows and coordinates placed at their bounds."""
     rng = np.random.default_rng(3)
     for _ in range(300):
@@ -466,8 +475,10 @@ def test_the_compiled_active_set_count_equals_its_plain_form():
         h = G @ x + np.where(rng.random(m) < 0.4, 0.0, rng.uniform(1e-3, 1.0, m))  # 40 % of the rows active
         lb, ub = x - rng.uniform(0.0, 1.0, n), x + rng.uniform(0.0, 1.0, n)
         on = rng.random(n) < 0.3
-        lb[on] = x[on]  # 30 % of the coordinates at a bound
+        lb[on] = x[on]  # 30 % of the coordinates at a bound: their lower one, or their upper one
+        up = ~on & (rng.random(n) < 0.2)
+        ub[up] = x[up]
+        nv = int(rng.integers(1, n))
         plain_rows = int(np.count_nonzero(h - G.dot(x) < 1e-7 * (1.0 + np.abs(h))))
         plain_bound = (np.abs(x - lb) <= 1e-9 * (1.0 + np.abs(lb))) | (np.abs(x - ub) <= 1e-9 * (1.0 + np.abs(ub)))
-        rows, at_bound = _active(x, G, h, lb, ub)
-        assert rows == plain_rows and np.array_equal(at_bound, plain_bound)
+        assert _active(x, G, h, lb, ub, nv) == (plain_rows, int(plain_bound[:nv].sum()), bool(plain_bound[nv]))
