@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from .camera import ZoomCamera
 from .depth import DepthEstimator, DepthObservation
@@ -62,6 +63,18 @@ class FrameView:
         if refs is None or self.points is None:
             return refs
         return tuple(int(self.points[r]) for r in refs)
+
+
+@njit(cache=True)
+def seen_rows(p: np.ndarray) -> np.ndarray:
+    """The indices of the rows of the pixels p (n×2 or n×3) whose u and v are numbers (not NaN): the
+    points seen; np.flatnonzero(~np.isnan(p[:, :2]).any(axis=1)) in one compiled pass."""
+    seen, count = np.empty(len(p), dtype=np.int64), 0
+    for i in range(len(p)):
+        if not (np.isnan(p[i, 0]) or np.isnan(p[i, 1])):
+            seen[count] = i
+            count += 1
+    return seen[:count]
 
 
 def homogeneous(p: np.ndarray) -> np.ndarray:
@@ -139,8 +152,8 @@ class Perception:
         if p_all.shape != (len(self.p_star), 3):
             raise ValueError(f"frame: pixels of shape {np.shape(frame.p)}; expected ({len(self.p_star)}, 2), a row per "
                              f"target point (NaN: not seen)")
-        unseen = np.isnan(p_all[:, :2])
-        points = np.flatnonzero(~unseen.any(axis=1)) if unseen.any() else None
+        seen = seen_rows(p_all)
+        points = None if len(seen) == len(p_all) else seen
         key = self.every_point if points is None else tuple(points.tolist())
         if key not in self.subsets:
             in_use = None if self.last is None else self.last.references

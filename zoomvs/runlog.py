@@ -128,12 +128,14 @@ class RunLog:
     def record(self, k: int, **values) -> None:
         """Write step k's values by field name. A feature error s̃ shorter than the log's rows (fewer
         points in view) is padded with NaN."""
+        s_tilde = values.pop("s_tilde", None)
+        if s_tilde is not None and len(s_tilde) == self.s_tilde.shape[1]:
+            self.s_tilde[k] = s_tilde
+        elif s_tilde is not None:
+            self.s_tilde[k, :len(s_tilde)], self.s_tilde[k, len(s_tilde):] = s_tilde, np.nan
         fields = vars(self)
         for name, value in values.items():
-            if name != "s_tilde" or len(value) == self.s_tilde.shape[1]:
-                fields[name][k] = value
-            else:
-                self.s_tilde[k, :len(value)], self.s_tilde[k, len(value):] = value, np.nan
+            fields[name][k] = value
 
     @property
     def capacity(self) -> int:

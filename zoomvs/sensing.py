@@ -82,7 +82,7 @@ class Sensor:
 
     def frame_due(self, k: int) -> bool:
         r = self.frames_per_step
-        return k == 0 or math.floor(k * r + 1e-9) > math.floor((k - 1) * r + 1e-9)
+        return k == 0 or r == 1.0 or math.floor(k * r + 1e-9) > math.floor((k - 1) * r + 1e-9)
 
     def read_focal_length(self, f: float) -> float:
         """f̂ = c_f f + n_f."""

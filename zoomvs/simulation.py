@@ -129,7 +129,8 @@ class RemainingMotion:
 
     @property
     def size(self) -> float:
-        return float(max(math.sqrt(self.dx[:3] @ self.dx[:3]), math.sqrt(self.dx[3:] @ self.dx[3:])))
+        v, w = self.dx[:3], self.dx[3:]
+        return max(math.sqrt(v.dot(v)), math.sqrt(w.dot(w)))
 
     @property
     def null_space(self) -> np.ndarray:
