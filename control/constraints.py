@@ -122,10 +122,22 @@ class LensLimits:
     f_rate_max: float  #: m/s
 
     def bounds(self, f: float, dt: float) -> tuple[float, float]:
+        """(lb, ub) of ζ (the plain form of :func:`_lens_bounds`)."""
         rate = self.f_rate_max / f
         lo = max(-rate, math.log(self.f_min / f) / dt)
         hi = min(rate, math.log(self.f_max / f) / dt)
         return min(lo, 0.0), max(hi, 0.0)
 
     def constrain(self, box: np.ndarray, inp: StepInput, lay: Layout) -> None:
-        box[0, lay.zeta], box[1, lay.zeta] = self.bounds(inp.f, inp.dt)
+        _lens_bounds(box, lay.zeta, inp.f, inp.dt, self.f_min, self.f_max, self.f_rate_max)
+
+
+@njit(cache=True)
+def _lens_bounds(box: np.ndarray, zeta: int, f: float, dt: float, f_min: float, f_max: float,
+                 f_rate_max: float) -> None:
+    """box[:, ζ] = (min(max(−ḟ_max/f, ln(f_min/f)/dt), 0), max(min(ḟ_max/f, ln(f_max/f)/dt), 0)) in place:
+    :meth:`LensLimits.bounds` written into the box."""
+    rate = f_rate_max / f
+    lo = max(-rate, math.log(f_min / f) / dt)
+    hi = min(rate, math.log(f_max / f) / dt)
+    box[0, zeta], box[1, zeta] = min(lo, 0.0), max(hi, 0.0)

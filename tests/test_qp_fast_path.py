@@ -1,10 +1,10 @@
 """The QP's fast paths against the plain forms they replace: daqp through its own interface and the
 closed-form one-variable solve against qpsolvers (to 1e-9), the residual check and the stage-2 problem
-against their plain formulas (to 1e-12), daqp's bounds and the joint bounds against theirs (bit for bit),
-the decoupled stage 2's kernels against LAPACK and the SVD (to 1e-12) and its answer against the SVD's null
-space and qpsolvers (to 1e-9) on random and controller problems, with every certificate's fallback, the
-tasks' and the visibility rows' kernels against their numpy and LAPACK forms (to 1e-12), and the
-controller's step against its all-qpsolvers form."""
+against their plain formulas (to 1e-12), daqp's bounds and the joint and lens bounds against theirs (bit
+for bit), the decoupled stage 2's kernels against LAPACK and the SVD (to 1e-12) and its answer against the
+SVD's null space and qpsolvers (to 1e-9) on random and controller problems, with every certificate's
+fallback, the tasks' and the visibility rows' kernels against their numpy and LAPACK forms (to 1e-12), and
+the controller's step against its all-qpsolvers form."""
 
 import dataclasses
 import operator
@@ -16,8 +16,8 @@ from scipy.linalg import lapack
 import zoomvs.control.solver as solver_module
 from zoomvs.config import load_experiment
 from zoomvs.control import QPError, QPProblem, solve
-from zoomvs.control import JointLimits
-from zoomvs.control.constraints import _joint_bounds, _visibility_rows
+from zoomvs.control import JointLimits, LensLimits
+from zoomvs.control.constraints import _joint_bounds, _lens_bounds, _visibility_rows
 from zoomvs.control.qp import _MARGIN, _RANK_TOLERANCE, _active, _decoupled_stage, _householder, _last_column, _ratio_bound
 from zoomvs.control.tasks import _damping, _normal_equations, _null_space_damping
 from zoomvs.simulation import observe, simulate, step_input
@@ -113,8 +113,9 @@ def test_residual_check_is_the_plain_one():
 
 
 def test_the_bounds_kernels_are_the_plain_forms():
-    """daqp's (bupper, blower) against their concatenation, and the joint bounds written into the box
-    against :meth:`JointLimits.bounds`, on random inputs (bit for bit: the same operations)."""
+    """daqp's (bupper, blower) against their concatenation, and the joint and lens bounds written into the
+    box against :meth:`JointLimits.bounds` and :meth:`LensLimits.bounds`, on random inputs (bit for bit: the
+    same operations)."""
     rng = np.random.default_rng(15)
     for i in range(200):
         n, m = int(rng.integers(1, 11)), int(rng.integers(0, 41))
@@ -134,6 +135,12 @@ def test_the_bounds_kernels_are_the_plain_forms():
         _joint_bounds(box, q, limits._limits, limits._floor, limits._ceiling, limits.gain / dt)
         plain[:, :n] = limits.bounds(q, dt)
         assert np.array_equal(box, plain)
+        lens = LensLimits(float(rng.uniform(0.005, 0.02)), float(rng.uniform(0.03, 0.1)),
+                          np.inf if i % 4 == 0 else float(rng.uniform(0, 0.05)))
+        f = (lens.f_min, lens.f_max, float(rng.uniform(0.001, 0.2)))[i % 3]  # at a limit of the range, or anywhere
+        _lens_bounds(box, n, f, dt, lens.f_min, lens.f_max, lens.f_rate_max)
+        plain[:, n] = lens.bounds(f, dt)
+        assert np.array_equal(box, plain) and np.array_equal(np.signbit(box), np.signbit(plain))
 
 
 def test_a_daqp_answer_that_fails_the_check_falls_back(monkeypatch):
