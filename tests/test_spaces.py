@@ -349,7 +349,8 @@ def _moment_sensitivity_by_broadcasting(p: np.ndarray) -> tuple[np.ndarray, np.n
 @settings(max_examples=200, deadline=None)
 @given(st.integers(3, 16), st.integers(0, 2**32 - 1))
 def test_the_compiled_normalized_point_sensitivity_equals_its_plain_form(n, seed):
-    from zoomvs.spaces.moment import affine_frame_sensitivity, normalized_point_sensitivity, reversed_cholesky
+    from zoomvs.spaces.moment import (affine_frame_sensitivity, normalized_point_sensitivity, normalized_sensitivity,
+                                      reversed_cholesky)
 
     rng = np.random.default_rng(seed)
     p = np.column_stack((rng.uniform(0.0, 512.0, (n, 2)), np.ones(n)))
@@ -359,6 +360,14 @@ def test_the_compiled_normalized_point_sensitivity_equals_its_plain_form(n, seed
     D, X = normalized_point_sensitivity(p.dot(T_inv.T), T_inv)
     np.testing.assert_allclose(D, D_plain, rtol=0, atol=1e-12 * np.abs(D_plain).max())
     np.testing.assert_allclose(X, X_plain, rtol=0, atol=1e-12 * np.abs(X_plain).max())
+    # the kernel that also sums S and solves for T and q: S's rounding is amplified by the closed form's
+    # a² = S₀₀ − b² − c² and d² = S₁₁ − e² (the centroid's square against the spread)
+    S = p.T @ p / n
+    T_plain, _ = reversed_cholesky(S)
+    loss = S[0, 0] / T_plain[0, 0] ** 2 + S[1, 1] / T_plain[1, 1] ** 2
+    T, q, D_all, X_all = normalized_sensitivity(p)
+    for got, plain in ((T, T_plain), (q, p.dot(T_inv[:2].T)), (D_all, D_plain), (X_all, X_plain)):
+        np.testing.assert_allclose(got, plain, rtol=0, atol=1e-12 * loss * np.abs(plain).max())
     T_m = np.array(((rng.uniform(0.5, 2.0), rng.normal(), rng.normal()), (0.0, rng.uniform(0.5, 2.0), rng.normal())))
     entries = (np.array((0, 0, 0, 1, 1)), np.array((0, 1, 2, 1, 2)))  # (a, b, c, d, e) of T_m's top rows
     D_affine_plain = np.einsum("ra,jcab->rbjc", T_m[:, :2], X_plain)[entries].reshape(5, 2 * n)  # dT_m = T_m X

@@ -157,7 +157,7 @@ class Servo:
         s_tilde = obs.space.error(obs.lin.s, obs.s_star)
         inp = step_input(obs, s_tilde, eps_hat, J_cam, q, self.model, dt, self.f_star, (k - self._k_servo) * dt)
         cmd = self.controller.command(inp)
-        twist = J_cam @ cmd.qdot
+        twist = J_cam.dot(cmd.qdot)
         if inp.delta == UNSEEN and not self._unseen:
             self.events.append(self._zoom_out_event(k * dt, len(self.perception.p_star) - len(obs.points),
                                                     cmd.f_rate, obs.f))

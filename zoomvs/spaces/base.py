@@ -19,6 +19,7 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from ..camera import feature_jacobian, first_order_model, pixel_jacobians
 
@@ -66,10 +67,11 @@ class FeatureSpace(ABC):
         """Raise :class:`~zoomvs.errors.GeometryError` if ``p`` is degenerate for this space."""
 
 
+@njit(cache=True)
 def angle_last_error(s: np.ndarray, s_star: np.ndarray, weight: float) -> np.ndarray:
     """s − s* whose last entry is an angle times ``weight``, wrapped to w·(−π, π]."""
     e = s - s_star
-    e[-1] = weight * (np.pi - (np.pi - float(e[-1]) / weight) % (2 * np.pi))
+    e[-1] = weight * (np.pi - (np.pi - e[-1] / weight) % (2 * np.pi))
     return e
 
 

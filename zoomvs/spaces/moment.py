@@ -71,18 +71,18 @@ DEFAULT_AFFINE_GATE = 0.05
 _AFFINE_ENTRIES = (np.array((0, 0, 0, 1, 1)), np.array((0, 1, 2, 1, 2)))
 
 
+@njit(cache=True)
 def reversed_cholesky(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(T, T⁻¹) with S = T Tᵀ, T upper triangular with positive diagonal and S[2, 2] = 1, so that
     T = [[a, b, c], [0, d, e], [0, 0, 1]] (closed form: this runs every control step)."""
-    (s00, s01, s02), (_, s11, s12), _ = S.tolist()
-    c, e = s02, s12
-    dd = s11 - e * e
+    c, e = S[0, 2], S[1, 2]
+    dd = S[1, 1] - e * e
     if dd <= 0:
         raise GeometryError("moment space: the image points are collinear (their moment matrix is singular)")
     d = dd ** 0.5
-    b = (s01 - c * e) / d
-    aa = s00 - b * b - c * c
-    if aa <= 1e-12 * s00:
+    b = (S[0, 1] - c * e) / d
+    aa = S[0, 0] - b * b - c * c
+    if aa <= 1e-12 * S[0, 0]:
         raise GeometryError("moment space: the image points are collinear (their moment matrix is singular)")
     a = aa ** 0.5
     T = np.array(((a, b, c), (0.0, d, e), (0.0, 0.0, 1.0)))
@@ -128,6 +128,25 @@ def affine_frame_sensitivity(T_m: np.ndarray, X: np.ndarray) -> np.ndarray:
             for c in range(2):
                 D[k, 2 * j + c] = T_m[r, 0] * X[j, c, 0, b] + T_m[r, 1] * X[j, c, 1, b]
     return D
+
+
+@njit(cache=True)
+def normalized_sensitivity(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(T, q, D, X) of the pixel points p (n×3): S = (1/n) Σ_i p_i p_iᵀ = T Tᵀ (:func:`reversed_cholesky`),
+    the two informative entries of q_i = T⁻¹ p_i (n×2) and D, X of :func:`normalized_point_sensitivity`."""
+    n = p.shape[0]
+    S = np.zeros((3, 3))
+    for i in range(n):
+        for a in range(3):
+            for b in range(3):
+                S[a, b] += p[i, a] * p[i, b]
+    T, T_inv = reversed_cholesky(S / n)
+    q = np.empty((n, 3))
+    for i in range(n):
+        for a in range(3):
+            q[i, a] = T_inv[a, 0] * p[i, 0] + T_inv[a, 1] * p[i, 1] + T_inv[a, 2] * p[i, 2]
+    D, X = normalized_point_sensitivity(q, T_inv)
+    return T, np.ascontiguousarray(q[:, :2]), D, X
 
 
 def normalized_points(p: np.ndarray) -> np.ndarray:
@@ -250,11 +269,9 @@ class MomentSpace(FeatureSpace):
 
     def sensitivity(self, p: np.ndarray, K: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         n = len(p)
-        T, T_inv = reversed_cholesky(p.T @ p / n)
-        q = p.dot(T_inv.T)  # n×3
-        D, X = normalized_point_sensitivity(q, T_inv)
+        T, q, D, X = normalized_sensitivity(p)
         if not self.with_angle:
-            return q[:, :2].ravel(), D
+            return q.ravel(), D
         phi, A, B = self._angle(q)
         scale = 1.0 / (A * A + B * B)
         r = self.reference
@@ -264,7 +281,7 @@ class MomentSpace(FeatureSpace):
         D_phi = row.ravel().dot(D)
         c, s = math.cos(phi), math.sin(phi)
         rotate_back = np.array(((c, s), (-s, c)))  # R(−φ)
-        q_hat = q[:, :2].dot(rotate_back.T)
+        q_hat = q.dot(rotate_back.T)
         # dq̂_i = R(−φ) dq_i − J₂ q̂_i dφ, J₂ q̂ = (−q̂_y, q̂_x)
         D_out = np.empty((2 * n + 1, 2 * n))
         np.matmul(rotate_back, D.reshape(n, 2, 2 * n), out=D_out[:-1].reshape(n, 2, 2 * n))
