@@ -181,19 +181,21 @@ def _decoupled_stage(J: np.ndarray, Js: np.ndarray, s_f: np.ndarray, f: float, H
     for i in range(nz):
         if lb[i] == ub[i] or (i < nv and H2[i, nv] != 0.0):
             return False
-    Vc, Rc = _householder(J.T)
-    bound = _ratio_bound(Rc) * _ratio_bound(_householder(Js)[1])
-    B2 = 0.0  # ‖Ĵ J_cam‖_F²
-    for i in range(Js.shape[0]):
-        for j in range(nv):
-            t = 0.0
-            for k in range(6):
-                t += Js[i, k] * J[k, j]
-            B2 += t * t
     zoom2 = 0.0  # ‖f s_f‖²
     for i in range(len(s_f)):
         zoom2 += f * f * s_f[i] * s_f[i]
-    if not (bound >= _MARGIN * _RANK_TOLERANCE and 6.0 * zoom2 <= _ROUNDING ** 2 * B2):
+    if zoom2 != 0.0:  # against ‖Ĵ J_cam‖_F² (s_f = 0, the invariant spaces: nothing to compare)
+        B2 = 0.0
+        for i in range(Js.shape[0]):
+            for j in range(nv):
+                t = 0.0
+                for k in range(6):
+                    t += Js[i, k] * J[k, j]
+                B2 += t * t
+        if not 6.0 * zoom2 <= _ROUNDING ** 2 * B2:
+            return False
+    Vc, Rc = _householder(J.T)
+    if not _ratio_bound(Rc) * _ratio_bound(_householder(Js)[1]) >= _MARGIN * _RANK_TOLERANCE:
         return False
     g = np.empty(nz)  # the gradient at x₁* over (q̇, ζ)
     for i in range(nz):

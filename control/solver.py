@@ -94,7 +94,7 @@ def _daqp(problem: QPProblem, options: dict) -> tuple[np.ndarray | None, str]:
     lb, ub = (problem.lb, problem.ub) if problem.lb is not None else (_NONE, _NONE)
     b = np.empty((2, len(lb) + len(h)))  # rows bupper, blower
     _daqp_bounds(lb, ub, h, b)
-    x, _, exitflag, _ = daqp.solve(problem.P, problem.q, G, b[0], b[1], np.zeros(b.shape[1], dtype=np.intc), **options)
+    x, _, exitflag, _ = daqp.solve(problem.P, problem.q, G, b[0], b[1], **options)  # every row an inequality
     return (x, "") if exitflag > 0 else (None, f"exit flag {exitflag}")
 
 
