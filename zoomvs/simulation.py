@@ -334,8 +334,8 @@ def simulate(sc: Scenario, on_step: Callable[[int, Plant, np.ndarray], None] | N
         else:
             state = servo.state
             inp = state.input
-            gradient = inp.J_s.T.dot(inp.s_tilde)
-            gradient = math.sqrt(gradient.dot(gradient))
+            descent = inp.J_s.T.dot(inp.s_tilde)  # Ĵᵀ s̃ of the task
+            gradient = math.sqrt(descent.dot(descent))
             log.record(k, f_rate=cmd.f_rate, s_tilde=state.s_tilde, eps_hat=state.eps_hat, twist=J_cam.dot(cmd.qdot),
                        gradient=gradient, qdot=cmd.qdot, v=cmd.qdot, slack=cmd.slack, solve_time=cmd.solve_time,
                        active_rows=cmd.active_rows, limits_active=cmd.limits_active,
