@@ -148,7 +148,7 @@ def feature_jacobian(p: np.ndarray, K: np.ndarray, eps: np.ndarray, D: np.ndarra
     """(J_p, D J_p): the stacked pixel Jacobians at ε (:func:`pixel_jacobians`) and the feature Jacobian
     Ĵ(ε) = D J_p (m×6) of features with pixel sensitivity D = ∂s/∂p (m×2n)."""
     J_p = pixel_jacobians(p, K, eps)
-    return J_p, _product(D, J_p)
+    return J_p, D @ J_p
 
 
 @njit(cache=True)
@@ -160,23 +160,4 @@ def first_order_model(p: np.ndarray, K: np.ndarray, D: np.ndarray, f: float) -> 
     d = np.empty(2 * p.shape[0])
     for i in range(p.shape[0]):
         d[2 * i], d[2 * i + 1] = p[i, 0] - K[0, 2], p[i, 1] - K[1, 2]
-    s_f = np.empty(D.shape[0])
-    for a in range(D.shape[0]):
-        total = 0.0
-        for j in range(D.shape[1]):
-            total += D[a, j] * d[j]
-        s_f[a] = total / f
-    return J_1, d, s_f, _product(D, J_1[:, 3:])
-
-
-@njit(cache=True)
-def _product(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """A B (A with the few columns of B: no BLAS call, whose dispatch costs more here)."""
-    AB = np.empty((A.shape[0], B.shape[1]))
-    for i in range(A.shape[0]):
-        for k in range(B.shape[1]):
-            total = 0.0
-            for j in range(A.shape[1]):
-                total += A[i, j] * B[j, k]
-            AB[i, k] = total
-    return AB
+    return J_1, d, D @ d / f, D @ np.ascontiguousarray(J_1[:, 3:])
