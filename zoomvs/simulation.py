@@ -242,9 +242,7 @@ def true_image(sc: Scenario, plant: Plant) -> tuple[np.ndarray, np.ndarray, floa
     outside the image) and the mask of the points inside it: :func:`plain_image` with the projection
     compiled (:func:`image_kernel`); raises the camera's GeometryError if a point is behind the camera."""
     camera, P_C = sc.camera, points_in_frame(plant.X_WC, sc.points_W)
-    # the image size as Python floats: numba's dispatch reads a numpy scalar argument some µs more slowly
-    p, eps, ahead, delta, inside = image_kernel(P_C, camera.intrinsics(plant.f), float(camera.width),
-                                                float(camera.height))
+    p, eps, ahead, delta, inside = image_kernel(P_C, camera.intrinsics(plant.f), camera.width, camera.height)
     return (p, eps, delta, inside) if ahead else plain_image(sc, plant)
 
 
