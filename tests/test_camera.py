@@ -133,3 +133,19 @@ def test_the_compiled_linearization_model_and_feature_jacobian_equal_their_numpy
         J_p, J_s = feature_jacobian(p, K, eps, D)
         np.testing.assert_array_equal(J_p, pixel_jacobians(p, K, eps))
         np.testing.assert_allclose(J_s, D @ J_p, rtol=0, atol=1e-12 * np.abs(D @ J_p).max())
+
+
+def test_the_compiled_depth_regressor_equals_its_numpy_form():
+    """W(v)[:, i] = D_i K L_t(m_i) v against (D * T v) summed over each point's two columns, to 1e-12."""
+    from zoomvs.spaces.base import depth_regressor
+
+    rng = np.random.default_rng(13)
+    for _ in range(200):
+        n = int(rng.integers(1, 16))
+        _, K, f, _, p = _random_image(rng, n)
+        D = rng.normal(size=(int(rng.integers(1, 40)), 2 * n))
+        J_1 = pixel_jacobians(p, K, np.ones(n))
+        v = rng.normal(size=3)
+        x = D * J_1[:, :3].dot(v)
+        plain = x[:, 0::2] + x[:, 1::2]
+        np.testing.assert_allclose(depth_regressor(D, J_1, v), plain, rtol=0, atol=1e-12 * np.abs(plain).max())

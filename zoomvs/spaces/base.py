@@ -107,8 +107,20 @@ class Linearization:
 
     def regressor(self, v: np.ndarray) -> np.ndarray:
         """W(v) (m×n), column i = D_i K L_t(m_i) v: the translational feature velocity is W(v) ε."""
-        x = self.ds_dp * self.T.dot(v)
-        return x[:, 0::2] + x[:, 1::2]
+        return depth_regressor(self.ds_dp, self.J_1, v)
+
+
+@njit(cache=True)
+def depth_regressor(D: np.ndarray, J_1: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """W(v) (m×n) from D (m×2n) and the unit-depth pixel Jacobians J_1 (2n×6): column i is D_i T_i v,
+    D_i = D[:, 2i:2i + 2] and T_i = J_1[2i:2i + 2, :3] = K L_t(m_i, 1)."""
+    W = np.empty((D.shape[0], J_1.shape[0] // 2))
+    for i in range(W.shape[1]):
+        t_u = J_1[2 * i, 0] * v[0] + J_1[2 * i, 1] * v[1] + J_1[2 * i, 2] * v[2]
+        t_v = J_1[2 * i + 1, 0] * v[0] + J_1[2 * i + 1, 1] * v[1] + J_1[2 * i + 1, 2] * v[2]
+        for a in range(D.shape[0]):
+            W[a, i] = D[a, 2 * i] * t_u + D[a, 2 * i + 1] * t_v
+    return W
 
 
 def linearize(space: FeatureSpace, p: np.ndarray, K: np.ndarray, f: float) -> Linearization:

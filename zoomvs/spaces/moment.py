@@ -149,6 +149,13 @@ def normalized_sensitivity(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
     return T, np.ascontiguousarray(q[:, :2]), D, X
 
 
+@njit(cache=True)
+def _point_sensitivity(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(s, D) of the moment space without its angle: s = (q_i) and D = ∂s/∂p (:func:`normalized_sensitivity`)."""
+    _, q, D, _ = normalized_sensitivity(p)
+    return q.ravel(), D
+
+
 def normalized_points(p: np.ndarray) -> np.ndarray:
     """The two informative entries of q_i = T⁻¹ p_i (n×2)."""
     _, T_inv = reversed_cholesky(p.T @ p / len(p))
@@ -268,10 +275,10 @@ class MomentSpace(FeatureSpace):
         return slice(m - 6, m - 1)
 
     def sensitivity(self, p: np.ndarray, K: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        if not self.with_angle:
+            return _point_sensitivity(p)
         n = len(p)
         T, q, D, X = normalized_sensitivity(p)
-        if not self.with_angle:
-            return q.ravel(), D
         phi, A, B = self._angle(q)
         scale = 1.0 / (A * A + B * B)
         r = self.reference
