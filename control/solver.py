@@ -31,6 +31,8 @@ SOLVER_OPTIONS = {"daqp": {"primal_tol": 1e-9},
                   "osqp": {"eps_abs": 1e-8, "eps_rel": 1e-8, "polish": True, "max_iter": 100000},
                   "proxqp": {"eps_abs": 1e-9}}
 _DAQP_FREE = 1e30  #: daqp's infinity: a bound at or beyond it does not bind
+_NONE = np.empty(0)  #: the rows or bounds of a problem without them; read-only
+_NONE.flags.writeable = False
 
 
 class QPError(ZoomvsError):
@@ -52,10 +54,6 @@ class QPProblem(qpsolvers.Problem):
         G, h = (self.G, self.h) if self.G is not None else (np.empty((0, len(x))), _NONE)
         lb, ub = (self.lb, self.ub) if self.lb is not None else (_NONE, _NONE)
         return _violation(x, G, h, lb, ub)
-
-
-_NONE = np.empty(0)  #: the rows or bounds of a problem without them; read-only
-_NONE.flags.writeable = False
 
 
 @njit(cache=True)
