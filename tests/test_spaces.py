@@ -373,3 +373,40 @@ def test_the_compiled_normalized_point_sensitivity_equals_its_plain_form(n, seed
     D_affine_plain = np.einsum("ra,jcab->rbjc", T_m[:, :2], X_plain)[entries].reshape(5, 2 * n)  # dT_m = T_m X
     np.testing.assert_allclose(affine_frame_sensitivity(T_m, X), D_affine_plain, rtol=0,
                                atol=1e-12 * np.abs(D_affine_plain).max())
+
+
+def _oriented_by_numpy(q, D, r, weight):
+    """The plain numpy form the oriented kernel replaces: φ = arg Σ ρ̄_i z_i, q̂_i = R(−φ) q_i, and their D."""
+    n = len(q)
+    A = float(r[:, 0].dot(q[:, 0]) + r[:, 1].dot(q[:, 1]))
+    B = float(r[:, 0].dot(q[:, 1]) - r[:, 1].dot(q[:, 0]))
+    phi, scale = np.arctan2(B, A), 1.0 / (A * A + B * B)
+    row = np.column_stack(((-A * scale) * r[:, 1] - (B * scale) * r[:, 0], (A * scale) * r[:, 0] - (B * scale) * r[:, 1]))
+    D_phi = row.ravel().dot(D)
+    c, s = np.cos(phi), np.sin(phi)
+    rotate_back = np.array(((c, s), (-s, c)))
+    q_hat = q.dot(rotate_back.T)
+    D_hat = np.matmul(rotate_back, D.reshape(n, 2, 2 * n)).reshape(2 * n, 2 * n)
+    D_hat -= np.column_stack((-q_hat[:, 1], q_hat[:, 0])).reshape(2 * n, 1) * D_phi
+    return np.append(q_hat.ravel(), weight * phi), np.vstack((D_hat, weight * D_phi))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(3, 16), st.integers(0, 2**32 - 1), st.sampled_from([0, 5]))
+def test_the_compiled_oriented_sensitivity_equals_its_numpy_form(n, seed, extra):
+    """φ, q̂ and their sensitivity against the numpy form to 1e-12, q a turned and perturbed r (|C| not
+    small: at |C| → 0, as for a mirrored triangle, φ is not defined and either form's rounding picks it)."""
+    from zoomvs.spaces.moment import oriented_sensitivity
+
+    rng = np.random.default_rng(seed)
+    r = rng.normal(size=(n, 2))
+    turn = rng.uniform(-np.pi, np.pi)
+    q = r.dot(np.array(((np.cos(turn), np.sin(turn)), (-np.sin(turn), np.cos(turn))))) + 0.3 * rng.normal(size=(n, 2))
+    D, weight = rng.normal(size=(2 * n, 2 * n)), rng.uniform(0.05, 3.0)
+    s_plain, D_plain = _oriented_by_numpy(q, D, r, weight)
+    assume(abs(s_plain[-1] / weight) < np.pi - 1e-6)  # not at the branch cut of arg
+    s, D_s = oriented_sensitivity(q, D, r, weight, extra)
+    rows = np.r_[0:2 * n, 2 * n + extra]
+    np.testing.assert_allclose(s[rows], s_plain, rtol=0, atol=1e-12 * np.abs(s_plain).max())
+    np.testing.assert_allclose(D_s[rows], D_plain, rtol=0, atol=1e-12 * np.abs(D_plain).max())
+    assert not s[2 * n:2 * n + extra].any() and not D_s[2 * n:2 * n + extra].any()

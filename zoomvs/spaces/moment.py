@@ -156,6 +156,40 @@ def _point_sensitivity(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return q.ravel(), D
 
 
+@njit(cache=True)
+def oriented_sensitivity(q: np.ndarray, D: np.ndarray, r: np.ndarray, weight: float,
+                         extra: int) -> tuple[np.ndarray, np.ndarray]:
+    """(s, D_s) of the oriented features from q (n×2), its sensitivity D (2n×2n) and the reference r (n×2),
+    as the module docstring writes them: C = A + iB = Σ_i ρ̄_i z_i, φ = arg C,
+    ∂φ/∂q_i = (A (−r_iy, r_ix) − B (r_ix, r_iy)) / |C|², q̂_i = R(−φ) q_i and dq̂_i = R(−φ) dq_i − J₂ q̂_i dφ
+    (J₂ q̂ = (−q̂_y, q̂_x)). s = (q̂_i, then ``extra`` rows left zero, then w φ)."""
+    n = q.shape[0]
+    A, B = 0.0, 0.0
+    for i in range(n):
+        A += r[i, 0] * q[i, 0] + r[i, 1] * q[i, 1]
+        B += r[i, 0] * q[i, 1] - r[i, 1] * q[i, 0]
+    phi = math.atan2(B, A)
+    c, s_ = math.cos(phi), math.sin(phi)
+    scale = 1.0 / (A * A + B * B)
+    m = 2 * n + extra + 1
+    s = np.zeros(m)
+    D_s = np.zeros((m, 2 * n))
+    for i in range(n):  # the last row: w dφ
+        d_x, d_y = (-A * r[i, 1] - B * r[i, 0]) * scale, (A * r[i, 0] - B * r[i, 1]) * scale
+        for j in range(2 * n):
+            D_s[m - 1, j] += d_x * D[2 * i, j] + d_y * D[2 * i + 1, j]
+    for i in range(n):
+        x, y = c * q[i, 0] + s_ * q[i, 1], -s_ * q[i, 0] + c * q[i, 1]  # q̂_i = R(−φ) q_i
+        s[2 * i], s[2 * i + 1] = x, y
+        for j in range(2 * n):
+            D_s[2 * i, j] = c * D[2 * i, j] + s_ * D[2 * i + 1, j] + y * D_s[m - 1, j]
+            D_s[2 * i + 1, j] = -s_ * D[2 * i, j] + c * D[2 * i + 1, j] - x * D_s[m - 1, j]
+    s[m - 1] = weight * phi
+    for j in range(2 * n):
+        D_s[m - 1, j] *= weight
+    return s, D_s
+
+
 def normalized_points(p: np.ndarray) -> np.ndarray:
     """The two informative entries of q_i = T⁻¹ p_i (n×2)."""
     _, T_inv = reversed_cholesky(p.T @ p / len(p))
@@ -277,29 +311,14 @@ class MomentSpace(FeatureSpace):
     def sensitivity(self, p: np.ndarray, K: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         if not self.with_angle:
             return _point_sensitivity(p)
-        n = len(p)
         T, q, D, X = normalized_sensitivity(p)
-        phi, A, B = self._angle(q)
-        scale = 1.0 / (A * A + B * B)
-        r = self.reference
-        row = np.empty((n, 2))  # ∂φ/∂q_i = (A (−r_iy, r_ix) − B (r_ix, r_iy)) / |C|²
-        row[:, 0] = (-A * scale) * r[:, 1] - (B * scale) * r[:, 0]
-        row[:, 1] = (A * scale) * r[:, 0] - (B * scale) * r[:, 1]
-        D_phi = row.ravel().dot(D)
-        c, s = math.cos(phi), math.sin(phi)
-        rotate_back = np.array(((c, s), (-s, c)))  # R(−φ)
-        q_hat = q.dot(rotate_back.T)
-        # dq̂_i = R(−φ) dq_i − J₂ q̂_i dφ, J₂ q̂ = (−q̂_y, q̂_x)
-        D_out = np.empty((2 * n + 1, 2 * n))
-        np.matmul(rotate_back, D.reshape(n, 2, 2 * n), out=D_out[:-1].reshape(n, 2, 2 * n))
-        D_out[:-1] -= np.column_stack((-q_hat[:, 1], q_hat[:, 0])).reshape(2 * n, 1) * D_phi
-        D_out[-1] = self.angle_weight * D_phi
-        if self.affine_weight is None:
-            return np.append(q_hat.ravel(), self.angle_weight * phi), D_out
-        T_m = self._affine(T, K)
-        D_affine = affine_frame_sensitivity(T_m, X)
-        return (np.concatenate((q_hat.ravel(), self.affine_weight * T_m[_AFFINE_ENTRIES], [self.angle_weight * phi])),
-                np.vstack((D_out[:-1], self.affine_weight * D_affine, D_out[-1:])))
+        affine = self.affine_weight is not None
+        s, D_s = oriented_sensitivity(q, D, self.reference, self.angle_weight, 5 if affine else 0)
+        if affine:  # the affine frame's rows w (a, b, c, d, e), before φ
+            T_m, rows = self._affine(T, K), self._affine_rows(len(s))
+            s[rows] = self.affine_weight * T_m[_AFFINE_ENTRIES]
+            D_s[rows] = self.affine_weight * affine_frame_sensitivity(T_m, X)
+        return s, D_s
 
     def error(self, s: np.ndarray, s_star: np.ndarray) -> np.ndarray:
         return angle_last_error(s, s_star, self.angle_weight) if self.with_angle else s - s_star
