@@ -95,8 +95,8 @@ def test_lens_range_and_bad_intrinsics_are_errors():
 
 def _random_image(rng, n):
     """A random camera, focal length and n points in front of it: (camera, K, f, P_C, p)."""
-    cam = ZoomCamera(ku=rng.uniform(1e4, 3e4), kv=rng.uniform(1e4, 3e4), u0=rng.uniform(100, 400), v0=rng.uniform(100, 400),
-                     theta=rng.uniform(1.2, 1.9))
+    cam = ZoomCamera(ku=rng.uniform(1e4, 3e4), kv=rng.uniform(1e4, 3e4), u0=rng.uniform(100, 400),
+                     v0=rng.uniform(100, 400), theta=rng.uniform(1.2, 1.9))
     f = rng.uniform(0.005, 0.05)
     P_C = np.column_stack((rng.uniform(-0.5, 0.5, (n, 2)), rng.uniform(0.3, 3.0, n)))
     return cam, cam.intrinsics(f), f, P_C, cam.project(P_C, f)

@@ -381,7 +381,8 @@ def _oriented_by_numpy(q, D, r, weight):
     A = float(r[:, 0].dot(q[:, 0]) + r[:, 1].dot(q[:, 1]))
     B = float(r[:, 0].dot(q[:, 1]) - r[:, 1].dot(q[:, 0]))
     phi, scale = np.arctan2(B, A), 1.0 / (A * A + B * B)
-    row = np.column_stack(((-A * scale) * r[:, 1] - (B * scale) * r[:, 0], (A * scale) * r[:, 0] - (B * scale) * r[:, 1]))
+    row = np.column_stack(((-A * scale) * r[:, 1] - (B * scale) * r[:, 0],
+                           (A * scale) * r[:, 0] - (B * scale) * r[:, 1]))
     D_phi = row.ravel().dot(D)
     c, s = np.cos(phi), np.sin(phi)
     rotate_back = np.array(((c, s), (-s, c)))

@@ -152,7 +152,8 @@ def feature_jacobian(p: np.ndarray, K: np.ndarray, eps: np.ndarray, D: np.ndarra
 
 
 @njit(cache=True)
-def first_order_model(p: np.ndarray, K: np.ndarray, D: np.ndarray, f: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def first_order_model(p: np.ndarray, K: np.ndarray, D: np.ndarray,
+                      f: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(J_1, d, s_f, J_R) of features with pixel sensitivity D (m×2n) at the pixels p seen with K = K(f)
     (:mod:`zoomvs.spaces.base`): J_1 the pixel Jacobians at unit inverse depth, d = p − c (c = (u0, v0)),
     s_f = D d / f and J_R = D J_1[:, 3:]."""

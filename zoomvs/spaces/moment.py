@@ -161,8 +161,8 @@ def oriented_sensitivity(q: np.ndarray, D: np.ndarray, r: np.ndarray, weight: fl
                          extra: int) -> tuple[np.ndarray, np.ndarray]:
     """(s, D_s) of the oriented features from q (n×2), its sensitivity D (2n×2n) and the reference r (n×2),
     as the module docstring writes them: C = A + iB = Σ_i ρ̄_i z_i, φ = arg C,
-    ∂φ/∂q_i = (A (−r_iy, r_ix) − B (r_ix, r_iy)) / |C|², q̂_i = R(−φ) q_i and dq̂_i = R(−φ) dq_i − J₂ q̂_i dφ
-    (J₂ q̂ = (−q̂_y, q̂_x)). s = (q̂_i, then ``extra`` rows left zero, then w φ)."""
+    ∂φ/∂q_i = (A (−r_iy, r_ix) − B (r_ix, r_iy)) / |C|², q̂_i = R(−φ) q_i and
+    dq̂_i = R(−φ) dq_i − J₂ q̂_i dφ (J₂ q̂ = (−q̂_y, q̂_x)). s = (q̂_i, then ``extra`` rows left zero, then w φ)."""
     n = q.shape[0]
     A, B = 0.0, 0.0
     for i in range(n):

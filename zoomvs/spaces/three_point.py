@@ -20,6 +20,7 @@ from numba import njit
 from ..errors import GeometryError
 from .base import FeatureSpace, angle_last_error
 
+
 def normalized_condition(points: np.ndarray) -> float:
     """Condition number of [p1 p2 p3] after Hartley normalization (centroid at 0, mean distance √2):
     1 for an equilateral triangle, ∞ for collinear points; scale-, translation- and rotation-free."""
