@@ -31,7 +31,7 @@ def test_measured_pixels_have_the_configured_noise_and_are_reproducible():
 
 
 def test_the_compiled_true_image_is_the_cameras():
-    """true_image's kernel against the camera's own projection, border distance and mask, on random poses
+    """true_image's kernel against the camera's own projection and border distance, on random poses
     (points in and out of the image, a skewed camera among them); a point behind the camera raises the
     camera's error."""
     sc, rng = load_experiment("paper-sim2").scenario, np.random.default_rng(3)
@@ -45,8 +45,7 @@ def test_the_compiled_true_image_is_the_cameras():
         assert np.abs(fast[0] - plain[0]).max() <= 1e-12 * np.abs(plain[0]).max()
         assert np.abs(fast[1] - plain[1]).max() <= 1e-12 * np.abs(plain[1]).max()
         assert abs(fast[2] - plain[2]) <= 1e-12 * np.abs(plain[0]).max()
-        assert np.array_equal(fast[3], plain[3]) and fast[3].dtype == bool
-        outside += not plain[3].all()
+        outside += plain[2] < 0
     assert 50 < outside < 350
     plant = FreeCameraPlant(integrate_body_twist(sc.X_start, np.array([0.0, 0.0, 0.0, np.pi, 0.0, 0.0]), 1.0), 0.01)
     with pytest.raises(GeometryError, match="behind the camera"):

@@ -236,34 +236,32 @@ def step_input(sc: Scenario, plant: Plant, obs: Observation, s_tilde: np.ndarray
                        sc.camera_model or sc.camera, sc.dt, sc.f_goal_reading, t)
 
 
-def true_image(sc: Scenario, plant: Plant) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
-    """The target as the true camera sees it from the plant: (p, ε, δ, inside), the homogeneous pixels
-    p = K(f) P_C / Z (n×3), the inverse depths ε = 1/Z, the border distance δ (negative when a point is
-    outside the image) and the mask of the points inside it: :func:`plain_image` with the projection
-    compiled (:func:`image_kernel`); raises the camera's GeometryError if a point is behind the camera."""
+def true_image(sc: Scenario, plant: Plant) -> tuple[np.ndarray, np.ndarray, float]:
+    """The target as the true camera sees it from the plant: (p, ε, δ), the homogeneous pixels
+    p = K(f) P_C / Z (n×3), the inverse depths ε = 1/Z and the border distance δ (negative when a point
+    is outside the image): :func:`plain_image` with the projection compiled (:func:`image_kernel`);
+    raises the camera's GeometryError if a point is behind the camera."""
     camera, P_C = sc.camera, points_in_frame(plant.X_WC, sc.points_W)
-    p, eps, ahead, delta, inside = image_kernel(P_C, camera.intrinsics(plant.f), camera.width, camera.height)
-    return (p, eps, delta, inside) if ahead else plain_image(sc, plant)
+    p, eps, ahead, delta = image_kernel(P_C, camera.intrinsics(plant.f), camera.width, camera.height)
+    return (p, eps, delta) if ahead else plain_image(sc, plant)
 
 
-def plain_image(sc: Scenario, plant: Plant) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+def plain_image(sc: Scenario, plant: Plant) -> tuple[np.ndarray, np.ndarray, float]:
     """:func:`true_image` from the camera's own functions."""
     P_C = points_in_frame(plant.X_WC, sc.points_W)
     p = sc.camera.project(P_C, plant.f)
-    return p, 1.0 / P_C[:, 2], sc.camera.border_distance(p), sc.camera.inside(p)
+    return p, 1.0 / P_C[:, 2], sc.camera.border_distance(p)
 
 
 BEHIND = 1e-9  #: m: a point with Z at most this is behind the camera (ZoomCamera.project raises)
 
 
 @njit(cache=True)
-def image_kernel(P_C: np.ndarray, K: np.ndarray, width: float,
-                 height: float) -> tuple[np.ndarray, np.ndarray, bool, float, np.ndarray]:
-    """(p, ε, ahead, δ, inside) of the points P_C (n×3, camera frame) seen with K: p = K P_C / Z, ε = 1/Z,
-    ahead = every Z > :data:`BEHIND`, δ = min_i min(u_i, v_i, W − u_i, H − v_i) and inside_i = 0 ≤ u_i ≤ W
-    and 0 ≤ v_i ≤ H."""
+def image_kernel(P_C: np.ndarray, K: np.ndarray, width: float, height: float) -> tuple[np.ndarray, np.ndarray, bool, float]:
+    """(p, ε, ahead, δ) of the points P_C (n×3, camera frame) seen with K: p = K P_C / Z, ε = 1/Z,
+    ahead = every Z > :data:`BEHIND` and δ = min_i min(u_i, v_i, W − u_i, H − v_i)."""
     n = P_C.shape[0]
-    p, eps, inside = np.empty((n, 3)), np.empty(n), np.empty(n, dtype=np.bool_)
+    p, eps = np.empty((n, 3)), np.empty(n)
     ahead, delta = True, np.inf
     for i in range(n):
         Z = P_C[i, 2]
@@ -273,8 +271,7 @@ def image_kernel(P_C: np.ndarray, K: np.ndarray, width: float,
         eps[i] = 1.0 / Z
         ahead = ahead and Z > BEHIND
         delta = min(delta, u, v, width - u, height - v)
-        inside[i] = u >= 0 and u <= width and v >= 0 and v <= height
-    return p, eps, ahead, delta, inside
+    return p, eps, ahead, delta
 
 
 def simulate(sc: Scenario, on_step: Callable[[int, Plant, np.ndarray], None] | None = None) -> Run:
@@ -303,7 +300,7 @@ def simulate(sc: Scenario, on_step: Callable[[int, Plant, np.ndarray], None] | N
             log = log.grown(min(steps, 2 * k))
         q = plant.q if arm else None
         try:
-            p_true, eps_true, delta, inside = true_image(sc, plant)
+            p_true, eps_true, delta = true_image(sc, plant)
         except GeometryError as exc:
             outcome, message = "behind-camera", f"t = {k * dt:.2f} s: {exc}"
             break
@@ -311,7 +308,7 @@ def simulate(sc: Scenario, on_step: Callable[[int, Plant, np.ndarray], None] | N
         if arm:
             log.q[k] = q
         f_read = sensor.read_focal_length(plant.f)
-        frame = sensor.deliver(k, p_true, eps_true, f_read, None if delta >= 0 else inside)
+        frame = sensor.deliver(k, p_true, eps_true, f_read, None if delta >= 0 else sc.camera.inside(p_true))
         J_cam = plant.camera_jacobian()
         try:
             cmd = servo.step(frame, f_read, q, J_cam)
