@@ -23,7 +23,7 @@ from scipy.linalg import lapack
 
 from .base import Command, StepInput
 from .gain import as_gain
-from .qp import _MARGIN, _RANK_TOLERANCE, _householder, _ratio_bound
+from .linalg import MARGIN, RANK_TOLERANCE, householder, ratio_bound
 
 
 def least_squares(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -34,16 +34,16 @@ def least_squares(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     m, n = A.shape
     if m < n:
         b = np.concatenate([b, np.zeros(n - m)])
-    return lapack.dgelss(A, b, cond=_RANK_TOLERANCE)[1][:n]
+    return lapack.dgelss(A, b, cond=RANK_TOLERANCE)[1][:n]
 
 
 @njit(cache=True)
 def _full_rank_law(J_s: np.ndarray, J_cam: np.ndarray, s: np.ndarray, s_f: np.ndarray, gain: float,
                    f_rate: float) -> tuple[np.ndarray, bool]:
     """(q̇, True), q̇ = −A⁺ b with A = Ĵ J_cam (m × n) and b = λ s̃ + s_f ḟ, where A has full column rank
-    by :func:`least_squares`'s cut certified at ``_MARGIN`` from it (σ_n/σ_1 ≥ 1/(‖R‖_F ‖R⁻¹‖_F),
-    :func:`.qp._ratio_bound`): then no singular value is dropped and A⁺ b = R⁻¹ (Qᵀ b)_{1..n}, A = Q R
-    (:func:`.qp._householder`, Qᵀ = H_{n−1} ⋯ H_0); (·, False) where m < n or the bound does not certify."""
+    by :func:`least_squares`'s cut certified at ``MARGIN`` from it (σ_n/σ_1 ≥ 1/(‖R‖_F ‖R⁻¹‖_F),
+    :func:`.linalg.ratio_bound`): then no singular value is dropped and A⁺ b = R⁻¹ (Qᵀ b)_{1..n}, A = Q R
+    (:func:`.linalg.householder`, Qᵀ = H_{n−1} ⋯ H_0); (·, False) where m < n or the bound does not certify."""
     m, n = J_s.shape[0], J_cam.shape[1]
     A = np.empty((m, n))
     y = np.empty(m)
@@ -57,8 +57,8 @@ def _full_rank_law(J_s: np.ndarray, J_cam: np.ndarray, s: np.ndarray, s_f: np.nd
     qdot = np.zeros(n)
     if m < n:
         return qdot, False
-    V, R = _householder(A)
-    if not _ratio_bound(R) >= _MARGIN * _RANK_TOLERANCE:
+    V, R = householder(A)
+    if not ratio_bound(R) >= MARGIN * RANK_TOLERANCE:
         return qdot, False
     for j in range(n):  # y = Qᵀ b
         t, v2 = 0.0, 0.0

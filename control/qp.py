@@ -48,6 +48,7 @@ from ..errors import ConfigError
 from .base import Command, StepInput
 from .constraints import JointLimits, LensLimits, VisibilityBarrier
 from .layout import Layout
+from .linalg import MARGIN, RANK_TOLERANCE, ROUNDING, householder, last_column, ratio_bound
 from .solver import QPError, QPProblem, solve
 from .tasks import FeatureTask
 
@@ -64,90 +65,8 @@ def _box_template(nx: int, sigma: int | None) -> np.ndarray:
     return box
 
 
-#: singular values of A below this fraction of the largest are null-space directions (as in least_squares)
-_RANK_TOLERANCE = 1e-10
 _FREE = 1e30  #: the right-hand side of a row that does not bind (an infinite bound)
 _TOLERANCE = 1e-7  #: a closed-form answer's largest violation of the rows, as :func:`.solver.solve` checks them
-#: the decoupled stage 2 (:func:`_decoupled_stage`) certifies its rank decisions at this factor from the
-#: cut: singular value ratios ≥ 100 × the cut, and entries it takes as zero ≤ 1/100 of it
-_MARGIN = 100.0
-_ROUNDING = _RANK_TOLERANCE / _MARGIN  #: entries below this fraction of their scale are the rounding of a zero
-
-
-@njit(cache=True)
-def _householder(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """M (rows × r, rows ≥ r) = Q R by Householder reflections, Q = H_0 ⋯ H_{r−1}, H_j = I − 2 v_j v_jᵀ/‖v_j‖²:
-    (V, R) with v_j the column j of V (zero above row j) and R upper triangular (R_jj = 0 and H_j = I
-    where the column is zero from the diagonal down)."""
-    rows, r = M.shape
-    V = M.copy()
-    R = np.zeros((r, r))
-    for j in range(r):
-        for i in range(j):
-            R[i, j] = V[i, j]
-            V[i, j] = 0.0
-        norm2 = 0.0
-        for i in range(j, rows):
-            norm2 += V[i, j] * V[i, j]
-        if norm2 == 0.0:
-            continue
-        R[j, j] = -np.sqrt(norm2) if V[j, j] >= 0 else np.sqrt(norm2)
-        V[j, j] -= R[j, j]  # v_j = column − R_jj e_j
-        v2 = 0.0
-        for i in range(j, rows):
-            v2 += V[i, j] * V[i, j]
-        for k in range(j + 1, r):
-            t = 0.0
-            for i in range(j, rows):
-                t += V[i, j] * V[i, k]
-            t *= 2.0 / v2
-            for i in range(j, rows):
-                V[i, k] -= t * V[i, j]
-    return V, R
-
-
-@njit(cache=True)
-def _last_column(V: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """Q e_rows of :func:`_householder`'s Q (rows × rows): a unit vector, orthogonal to M's columns if rows > r."""
-    rows, r = V.shape
-    y = np.zeros(rows)
-    y[rows - 1] = 1.0
-    for j in range(r - 1, -1, -1):
-        if R[j, j] == 0.0:
-            continue
-        t, v2 = 0.0, 0.0
-        for i in range(j, rows):
-            t += V[i, j] * y[i]
-            v2 += V[i, j] * V[i, j]
-        t *= 2.0 / v2
-        for i in range(j, rows):
-            y[i] -= t * V[i, j]
-    return y
-
-
-@njit(cache=True)
-def _ratio_bound(R: np.ndarray) -> float:
-    """A lower bound on σ_r/σ_1 of M = Q R (R r × r upper triangular), within a factor r of it:
-    1/(‖R‖_F ‖R⁻¹‖_F), as σ_1 ≤ ‖R‖_F ≤ √r σ_1 and 1/σ_r = ‖R⁻¹‖₂ ≤ ‖R⁻¹‖_F ≤ √r/σ_r (R⁻¹ by back
-    substitution); 0 if M is rank-deficient (a zero R_jj), or NaN where R⁻¹ overflows."""
-    r = R.shape[0]
-    for j in range(r):
-        if R[j, j] == 0.0:
-            return 0.0
-    X = np.zeros((r, r))  # R⁻¹
-    for j in range(r):
-        X[j, j] = 1.0 / R[j, j]
-        for i in range(j - 1, -1, -1):
-            t = 0.0
-            for k in range(i + 1, j + 1):
-                t += R[i, k] * X[k, j]
-            X[i, j] = -t / R[i, i]
-    norm2, inverse2 = 0.0, 0.0
-    for i in range(r):
-        for j in range(i, r):
-            norm2 += R[i, j] * R[i, j]
-            inverse2 += X[i, j] * X[i, j]
-    return 1.0 / np.sqrt(norm2 * inverse2)
 
 
 @njit(cache=True)
@@ -156,15 +75,15 @@ def _decoupled_stage(J: np.ndarray, Js: np.ndarray, s_f: np.ndarray, f: float, H
                      tolerance: float, x: np.ndarray) -> bool:
     """Stage 2 in closed form where its variables decouple: True and the answer x (x₁* on entry) on the box,
     or False where the structure does not hold (x is then no answer: :meth:`QPController.second_stage`
-    follows). The structure, certified at ``_MARGIN`` from the rank cut:
+    follows). The structure, certified at ``MARGIN`` from the rank cut:
 
     - Ĵ (m × 6, m ≥ 6) and J_camᵀ (nv × 6, nv ∈ {6, 7}) have full column rank, and the product of the lower
-      bounds of (σ_6/σ_1)(Ĵ) and (σ_6/σ_1)(J_cam) (:func:`_ratio_bound`) is ≥ 100 × the cut; as
+      bounds of (σ_6/σ_1)(Ĵ) and (σ_6/σ_1)(J_cam) (:func:`ratio_bound`) is ≥ 100 × the cut; as
       σ_6(Ĵ J_cam) ≥ σ_6(Ĵ) σ_6(J_cam) and σ_1(Ĵ J_cam) ≤ σ_1(Ĵ) σ_1(J_cam), Ĵ J_cam has rank 6 by the cut
       and null(Ĵ J_cam) = null(J_cam);
     - the ζ column f s_f of A is rounding (s_f = 0 in the invariant spaces): ‖f s_f‖ ≤ 1e-12 ‖Ĵ J_cam‖_F/√6
       ≤ 1/100 of the cut, taken as zero; then null(A) = span{(n, 0), e_ζ}, n = Q e_7 of J_camᵀ = Q R
-      (:func:`_last_column`; no n for nv = 6);
+      (:func:`last_column`; no n for nv = 6);
     - no coordinate is fixed (lb = ub), H₂ has no (q̇, ζ) term, so P = Nᵀ H₂ N is diagonal, and the rows G
       do not move with n: |G_{i,q̇} n| ≤ 1e-12 ‖G_{i,q̇}‖₁ (rounding, taken as zero).
 
@@ -192,10 +111,10 @@ def _decoupled_stage(J: np.ndarray, Js: np.ndarray, s_f: np.ndarray, f: float, H
                 for k in range(6):
                     t += Js[i, k] * J[k, j]
                 B2 += t * t
-        if not 6.0 * zoom2 <= _ROUNDING ** 2 * B2:
+        if not 6.0 * zoom2 <= ROUNDING ** 2 * B2:
             return False
-    Vc, Rc = _householder(J.T)
-    if not _ratio_bound(Rc) * _ratio_bound(_householder(Js)[1]) >= _MARGIN * _RANK_TOLERANCE:
+    Vc, Rc = householder(J.T)
+    if not ratio_bound(Rc) * ratio_bound(householder(Js)[1]) >= MARGIN * RANK_TOLERANCE:
         return False
     g = np.empty(nz)  # the gradient at x₁* over (q̇, ζ)
     for i in range(nz):
@@ -217,13 +136,13 @@ def _decoupled_stage(J: np.ndarray, Js: np.ndarray, s_f: np.ndarray, f: float, H
                 lo = max(lo, r / gz)
     x[nv] += min(max(-g[nv] / H2[nv, nv], lo), hi)
     if nv == 7:
-        n = _last_column(Vc, Rc)
+        n = last_column(Vc, Rc)
         for i in range(m):
             t, scale = 0.0, 0.0
             for j in range(nv):
                 t += G[i, j] * n[j]
                 scale += abs(G[i, j])
-            if not abs(t) <= _ROUNDING * scale:
+            if not abs(t) <= ROUNDING * scale:
                 return False
         P, q = 0.0, 0.0
         lo, hi = -np.inf, np.inf  # α's interval
@@ -371,7 +290,7 @@ class QPController:
         if A.shape[0] < nz:
             A = np.vstack((A, np.zeros((nz - A.shape[0], nz))))
         sv, Vt = lapack.dgesdd(A, compute_uv=1, full_matrices=0)[1:3]  # Vt: nz × nz
-        rank = int(np.count_nonzero(sv > _RANK_TOLERANCE * sv[0])) if sv[0] > 0 else 0
+        rank = int(np.count_nonzero(sv > RANK_TOLERANCE * sv[0])) if sv[0] > 0 else 0
         if rank >= nz:
             return None
         N = Vt[rank:].T  # nz × k, orthonormal

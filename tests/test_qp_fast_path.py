@@ -18,7 +18,8 @@ from zoomvs.config import load_experiment
 from zoomvs.control import QPError, QPProblem, solve
 from zoomvs.control import JointLimits, LensLimits
 from zoomvs.control.constraints import _joint_bounds, _lens_bounds, _visibility_rows
-from zoomvs.control.qp import _MARGIN, _RANK_TOLERANCE, _active, _decoupled_stage, _householder, _last_column, _ratio_bound
+from zoomvs.control.linalg import MARGIN, RANK_TOLERANCE, householder, last_column, ratio_bound
+from zoomvs.control.qp import _active, _decoupled_stage
 from zoomvs.control.tasks import _damping, _normal_equations, _null_space_damping
 from zoomvs.simulation import observe, simulate, step_input
 
@@ -217,21 +218,21 @@ def test_householder_qr_is_lapacks_and_its_last_column_is_the_null_direction():
     rng = np.random.default_rng(20)
     for _ in range(200):
         M = rng.normal(size=(int(rng.integers(7, 30)), 6)) * 10.0 ** rng.uniform(-3, 3, size=6)  # columns of varied scale
-        V, R = _householder(M)
+        V, R = householder(M)
         R_lapack = np.linalg.qr(M, mode="r")  # the same R up to the signs of its rows
         signs = np.sign(np.diag(R)) * np.sign(np.diag(R_lapack))
         assert np.allclose(R, signs[:, None] * R_lapack, rtol=0, atol=1e-12 * np.abs(R_lapack).max())
-        y = _last_column(V, R)
+        y = last_column(V, R)
         assert abs(y @ y - 1.0) <= 1e-12 and np.abs(M.T @ y).max() <= 1e-12 * np.linalg.norm(M)
     for _ in range(200):  # a 6 × 7 J_cam: Q e_7 of J_camᵀ spans null(J_cam), the SVD's last right singular vector
         J = rng.normal(size=(6, 7)) * 10.0 ** rng.uniform(-1, 1)
-        n, n_svd = _last_column(*_householder(J.T)), np.linalg.svd(J)[2][-1]
+        n, n_svd = last_column(*householder(J.T)), np.linalg.svd(J)[2][-1]
         assert min(np.abs(n - n_svd).max(), np.abs(n + n_svd).max()) <= 1e-12
     M = rng.normal(size=(8, 6))
     M[:, 2] = 0.0
-    V, R = _householder(M)  # a zero column: R_22 = 0, and no reflection
-    y = _last_column(V, R)
-    assert R[2, 2] == 0.0 and abs(y @ y - 1.0) <= 1e-12 and _ratio_bound(R) == 0.0
+    V, R = householder(M)  # a zero column: R_22 = 0, and no reflection
+    y = last_column(V, R)
+    assert R[2, 2] == 0.0 and abs(y @ y - 1.0) <= 1e-12 and ratio_bound(R) == 0.0
 
 
 def test_ratio_bound_is_within_a_factor_r_below_the_singular_value_ratio():
@@ -243,10 +244,10 @@ def test_ratio_bound_is_within_a_factor_r_below_the_singular_value_ratio():
         sv = 10.0 ** rng.uniform(-6, 2, size=6)
         M = U @ np.diag(sv) @ W
         ratio = sv.min() / sv.max()
-        assert ratio / 6 * (1 - 1e-9) <= _ratio_bound(_householder(M)[1]) <= ratio * (1 + 1e-9)
+        assert ratio / 6 * (1 - 1e-9) <= ratio_bound(householder(M)[1]) <= ratio * (1 + 1e-9)
         M[:, 3] = M[:, 0] - 2.0 * M[:, 1]  # rank 5: far below the certificate
-        assert not _ratio_bound(_householder(M)[1]) >= _MARGIN * _RANK_TOLERANCE
-    assert _ratio_bound(np.zeros((6, 6))) == 0.0
+        assert not ratio_bound(householder(M)[1]) >= MARGIN * RANK_TOLERANCE
+    assert ratio_bound(np.zeros((6, 6))) == 0.0
 
 
 def _random_decoupled_problem(rng: np.random.Generator, nv: int) -> dict:

@@ -1,0 +1,91 @@
+"""Small dense linear algebra for the compiled fast paths: Householder QR, the null direction it gives,
+and a certified lower bound on a matrix's singular-value ratio, with the rank cut they are held to
+(the SVD's, as :func:`.pseudo_inverse.least_squares` and :meth:`.qp.QPController.second_stage` apply it)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+#: singular values of A below this fraction of the largest are null-space directions (as in least_squares)
+RANK_TOLERANCE = 1e-10
+#: the fast paths (:func:`.qp._decoupled_stage`, :func:`.pseudo_inverse._full_rank_law`) certify their rank
+#: decisions at this factor from the cut: singular value ratios ≥ 100 × the cut, entries taken as zero ≤ 1/100 of it
+MARGIN = 100.0
+ROUNDING = RANK_TOLERANCE / MARGIN  #: entries below this fraction of their scale are the rounding of a zero
+
+
+@njit(cache=True)
+def householder(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """M (rows × r, rows ≥ r) = Q R by Householder reflections, Q = H_0 ⋯ H_{r−1}, H_j = I − 2 v_j v_jᵀ/‖v_j‖²:
+    (V, R) with v_j the column j of V (zero above row j) and R upper triangular (R_jj = 0 and H_j = I
+    where the column is zero from the diagonal down)."""
+    rows, r = M.shape
+    V = M.copy()
+    R = np.zeros((r, r))
+    for j in range(r):
+        for i in range(j):
+            R[i, j] = V[i, j]
+            V[i, j] = 0.0
+        norm2 = 0.0
+        for i in range(j, rows):
+            norm2 += V[i, j] * V[i, j]
+        if norm2 == 0.0:
+            continue
+        R[j, j] = -np.sqrt(norm2) if V[j, j] >= 0 else np.sqrt(norm2)
+        V[j, j] -= R[j, j]  # v_j = column − R_jj e_j
+        v2 = 0.0
+        for i in range(j, rows):
+            v2 += V[i, j] * V[i, j]
+        for k in range(j + 1, r):
+            t = 0.0
+            for i in range(j, rows):
+                t += V[i, j] * V[i, k]
+            t *= 2.0 / v2
+            for i in range(j, rows):
+                V[i, k] -= t * V[i, j]
+    return V, R
+
+
+@njit(cache=True)
+def last_column(V: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Q e_rows of :func:`householder`'s Q (rows × rows): a unit vector, orthogonal to M's columns if rows > r."""
+    rows, r = V.shape
+    y = np.zeros(rows)
+    y[rows - 1] = 1.0
+    for j in range(r - 1, -1, -1):
+        if R[j, j] == 0.0:
+            continue
+        t, v2 = 0.0, 0.0
+        for i in range(j, rows):
+            t += V[i, j] * y[i]
+            v2 += V[i, j] * V[i, j]
+        t *= 2.0 / v2
+        for i in range(j, rows):
+            y[i] -= t * V[i, j]
+    return y
+
+
+@njit(cache=True)
+def ratio_bound(R: np.ndarray) -> float:
+    """A lower bound on σ_r/σ_1 of M = Q R (R r × r upper triangular), within a factor r of it:
+    1/(‖R‖_F ‖R⁻¹‖_F), as σ_1 ≤ ‖R‖_F ≤ √r σ_1 and 1/σ_r = ‖R⁻¹‖₂ ≤ ‖R⁻¹‖_F ≤ √r/σ_r (R⁻¹ by back
+    substitution); 0 if M is rank-deficient (a zero R_jj), or NaN where R⁻¹ overflows."""
+    r = R.shape[0]
+    for j in range(r):
+        if R[j, j] == 0.0:
+            return 0.0
+    X = np.zeros((r, r))  # R⁻¹
+    for j in range(r):
+        X[j, j] = 1.0 / R[j, j]
+        for i in range(j - 1, -1, -1):
+            t = 0.0
+            for k in range(i + 1, j + 1):
+                t += R[i, k] * X[k, j]
+            X[i, j] = -t / R[i, i]
+    norm2, inverse2 = 0.0, 0.0
+    for i in range(r):
+        for j in range(i, r):
+            norm2 += R[i, j] * R[i, j]
+            inverse2 += X[i, j] * X[i, j]
+    return 1.0 / np.sqrt(norm2 * inverse2)
