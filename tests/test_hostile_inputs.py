@@ -158,6 +158,11 @@ def test_a_fixed_zoom_keeps_the_configured_margin(tmp_path):
 
 def test_ctrl_c_exits_130_without_a_traceback(tmp_path):
     (tmp_path / "e.toml").write_text('extends = "paper-sim2"\n[sensing]\npixel_noise_px = 0.5\n[run]\nt_max = 2000.0\n')
+    # the same run for 0.2 s first: its kernels are compiled and cached (a cold cache takes ~10 s to
+    # compile, and the SIGINT below must come while the run is under way)
+    (tmp_path / "warm.toml").write_text('extends = "paper-sim2"\n[sensing]\npixel_noise_px = 0.5\n[run]\nt_max = 0.2\n')
+    subprocess.run([sys.executable, "-m", "zoomvs", "run", "warm.toml", "--quiet", "--no-figures", "--out", "warm"], cwd=tmp_path,
+                   capture_output=True, check=True)
     before = snapshot(tmp_path)  # a noisy run goes to its time limit: it is still running when Ctrl-C comes
     # SIGINT restored to its default in the child: a shell's background job inherits it ignored, and Python
     # then installs no KeyboardInterrupt handler
@@ -169,6 +174,38 @@ def test_ctrl_c_exits_130_without_a_traceback(tmp_path):
     _, err = process.communicate(timeout=60)
     assert process.returncode == 130 and err.strip() == "zoomvs: interrupted", err
     assert snapshot(tmp_path) == before
+
+
+def _raise_inside_a_kernel(signal_exception: BaseException):
+    """A command that fails as a signal's exception does when it lands inside a compiled kernel's call
+    (numba's _numba_unpickle): a SystemError caused by it."""
+    def command(args):
+        try:
+            raise signal_exception
+        except BaseException as exc:
+            raise SystemError("<built-in function _numba_unpickle> returned a result with an exception set") from exc
+    return command
+
+
+@pytest.mark.parametrize("exception, status", [(KeyboardInterrupt(), 130), (SystemExit(143), 143)])
+def test_a_signal_inside_a_compiled_kernel_exits_as_the_signal(monkeypatch, capsys, exception, status):
+    import zoomvs.cli as cli
+
+    monkeypatch.setattr(cli, "cmd_list", _raise_inside_a_kernel(exception))
+    if status == 130:
+        assert cli.main(["list"]) == 130 and capsys.readouterr().err.strip() == "zoomvs: interrupted"
+    else:
+        with pytest.raises(SystemExit) as exit_:
+            cli.main(["list"])
+        assert exit_.value.code == 143
+
+
+def test_another_system_error_is_not_taken_for_a_signal(monkeypatch):
+    import zoomvs.cli as cli
+
+    monkeypatch.setattr(cli, "cmd_list", _raise_inside_a_kernel(ValueError("a bug")))
+    with pytest.raises(SystemError):
+        cli.main(["list"])
 
 
 def test_the_run_log_grows_in_chunks(monkeypatch):

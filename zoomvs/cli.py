@@ -240,8 +240,19 @@ def main(argv: list[str] | None = None) -> int:
         print(f"zoomvs: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:  # Ctrl-C: files already written stay whole (they are written atomically)
-        print("zoomvs: interrupted", file=sys.stderr)
-        return 130
+        return _interrupted()
+    except SystemError as exc:  # a signal's exception raised inside a compiled kernel's call: CPython
+        cause = exc.__cause__  # reports it as a SystemError caused by it
+        if isinstance(cause, KeyboardInterrupt):
+            return _interrupted()
+        if isinstance(cause, SystemExit):
+            raise cause from None
+        raise
+
+
+def _interrupted() -> int:
+    print("zoomvs: interrupted", file=sys.stderr)
+    return 130
 
 
 if __name__ == "__main__":  # pragma: no cover
