@@ -181,9 +181,12 @@ def _raise_inside_a_kernel(signal_exception: BaseException):
     (numba's _numba_unpickle): a SystemError caused by it."""
     def command(args):
         try:
-            raise signal_exception
-        except BaseException as exc:
-            raise SystemError("<built-in function _numba_unpickle> returned a result with an exception set") from exc
+            try:
+                raise signal_exception
+            except BaseException as exc:
+                raise SystemError("<function _numba_unpickle> returned a result with an exception set") from exc
+        except SystemError as exc:  # a kernel's call inside another's
+            raise SystemError("<function _numba_unpickle> returned a result with an exception set") from exc
     return command
 
 

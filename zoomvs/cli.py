@@ -242,7 +242,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:  # Ctrl-C: files already written stay whole (they are written atomically)
         return _interrupted()
     except SystemError as exc:  # a signal's exception raised inside a compiled kernel's call: CPython
-        cause = exc.__cause__  # reports it as a SystemError caused by it
+        cause = exc  # reports it as a SystemError caused by it (by another such SystemError, nested calls)
+        while isinstance(cause, SystemError) and cause.__cause__ is not None:
+            cause = cause.__cause__
         if isinstance(cause, KeyboardInterrupt):
             return _interrupted()
         if isinstance(cause, SystemExit):
