@@ -87,7 +87,7 @@ class ControlStep:
         plant.set_state(log.q[k] if self.arm else log.X_WC[k], float(log.f[k]))
         t1 = clock()
         obs = observe(sc, plant, self.s_star)
-        s_tilde = space.error(obs.lin.s, self.s_star)
+        s_tilde = obs.s_tilde
         t2 = clock()
         eps_true = log.eps_true[k]
         depth_obs = DepthObservation(s_tilde=s_tilde, eps_true=eps_true) if prev is None else DepthObservation(

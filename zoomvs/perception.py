@@ -39,6 +39,7 @@ class Observation:
     f: float  #: the focal length the servo reads (encoder f̂)
     space: FeatureSpace  #: the space of the points in view (the servo's if all are)
     s_star: np.ndarray  #: its desired features
+    s_tilde: np.ndarray  #: s − s* (the space's error, angles wrapped)
     points: np.ndarray | None = None  #: indices of the points in view (None: all); p and lin are theirs
 
 
@@ -55,6 +56,7 @@ class FrameView:
     key: tuple[int, ...]  #: the visible points as a tuple, naming the subset
     p: np.ndarray  #: their measured pixels (n×3)
     lin: Linearization
+    s_tilde: np.ndarray  #: s − s*
 
     @property
     def references(self) -> tuple[int, ...] | None:
@@ -119,13 +121,15 @@ class Perception:
             if self.motion is not None:  # the prediction starts from this frame: older motion is not read again
                 self.motion = {i: M for i, M in self.motion.items() if i >= view.k}
         view = self.last
-        p, lin = view.p, view.lin
+        p, lin, s_tilde = view.p, view.lin, view.s_tilde
         if self.motion is not None and k > view.k:
             motion = self.motion[k] - self.motion[view.k]
             p = p.copy()
             p[:, :2] += motion if view.points is None else motion[view.points]
             lin = linearize(view.space, p, self.model.intrinsics(f_read), f_read)
-        return Observation(p=p, lin=lin, f=f_read, space=view.space, s_star=view.s_star, points=view.points)
+            s_tilde = view.space.error(lin.s, view.s_star)
+        return Observation(p=p, lin=lin, f=f_read, space=view.space, s_star=view.s_star, s_tilde=s_tilde,
+                           points=view.points)
 
     def lost(self, k: int) -> None:
         """Step k had too few points in view to servo (the servo waits): the next frame starts afresh,
@@ -164,8 +168,9 @@ class Perception:
             self.subsets[key] = (space, space.features(self.p_star[points], self.K_star))
         space, s_star = self.subsets[key]
         p = p_all if points is None else p_all[points]
+        lin = linearize(space, p, self.model.intrinsics(frame.f), frame.f)
         view = FrameView(k=k, f=frame.f, eps_true=frame.eps_true, space=space, s_star=s_star, points=points, key=key,
-                         p=p, lin=linearize(space, p, self.model.intrinsics(frame.f), frame.f))
+                         p=p, lin=lin, s_tilde=space.error(lin.s, s_star))
         if self.last is None or key != self.last.key:
             seen = "all points" if points is None else f"points {', '.join(str(i + 1) for i in points)}"
             refs = view.references
@@ -174,8 +179,7 @@ class Perception:
         return view
 
     def _update_depth(self, view: FrameView, twists: np.ndarray, f_rates: np.ndarray) -> None:
-        lin = view.lin
-        s_tilde = view.space.error(lin.s, view.s_star)
+        lin, s_tilde = view.lin, view.s_tilde
         before = self.last
         if before is None or before.key != view.key:  # a new subset: no feature change to read
             self.estimator.update(DepthObservation(s_tilde=s_tilde, eps_true=view.eps_true, ds_dp=lin.ds_dp))

@@ -153,8 +153,7 @@ class Servo:
             return self._wait(k, f_measured, exc)
         if self.waiting:
             self.waiting, self._k_servo = False, k
-        eps_hat = self.estimator.eps
-        s_tilde = obs.space.error(obs.lin.s, obs.s_star)
+        eps_hat, s_tilde = self.estimator.eps, obs.s_tilde
         inp = step_input(obs, s_tilde, eps_hat, J_cam, q, self.model, dt, self.f_star, (k - self._k_servo) * dt)
         cmd = self.controller.command(inp)
         twist = J_cam.dot(cmd.qdot)

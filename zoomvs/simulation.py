@@ -226,7 +226,8 @@ def observe(sc: Scenario, plant: Plant, s_star: np.ndarray) -> Observation:
     focal length, with the desired features s*; raises GeometryError if a point is behind the camera."""
     K = sc.camera.intrinsics(plant.f)
     p = sc.camera.project(points_in_frame(plant.X_WC, sc.points_W), plant.f, K)
-    return Observation(p=p, lin=linearize(sc.space, p, K, plant.f), f=plant.f, space=sc.space, s_star=s_star)
+    lin = linearize(sc.space, p, K, plant.f)
+    return Observation(p=p, lin=lin, f=plant.f, space=sc.space, s_star=s_star, s_tilde=sc.space.error(lin.s, s_star))
 
 
 def step_input(sc: Scenario, plant: Plant, obs: Observation, s_tilde: np.ndarray, eps_hat: np.ndarray,
