@@ -48,21 +48,29 @@ def householder(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 @njit(cache=True)
+def reflect(V: np.ndarray, j: int, y: np.ndarray) -> None:
+    """y ← H_j y in place, H_j = I − 2 v_j v_jᵀ/‖v_j‖² with v_j the column j of :func:`householder`'s V
+    (H_j = I where v_j is zero)."""
+    t, v2 = 0.0, 0.0
+    for i in range(j, V.shape[0]):
+        t += V[i, j] * y[i]
+        v2 += V[i, j] * V[i, j]
+    if v2 == 0.0:
+        return
+    t *= 2.0 / v2
+    for i in range(j, V.shape[0]):
+        y[i] -= t * V[i, j]
+
+
+@njit(cache=True)
 def last_column(V: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """Q e_rows of :func:`householder`'s Q (rows × rows): a unit vector, orthogonal to M's columns if rows > r."""
+    """Q e_rows of :func:`householder`'s Q = H_0 ⋯ H_{r−1} (rows × rows): a unit vector, orthogonal to M's
+    columns if rows > r."""
     rows, r = V.shape
     y = np.zeros(rows)
     y[rows - 1] = 1.0
     for j in range(r - 1, -1, -1):
-        if R[j, j] == 0.0:
-            continue
-        t, v2 = 0.0, 0.0
-        for i in range(j, rows):
-            t += V[i, j] * y[i]
-            v2 += V[i, j] * V[i, j]
-        t *= 2.0 / v2
-        for i in range(j, rows):
-            y[i] -= t * V[i, j]
+        reflect(V, j, y)
     return y
 
 

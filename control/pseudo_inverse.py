@@ -23,7 +23,7 @@ from scipy.linalg import lapack
 
 from .base import Command, StepInput
 from .gain import as_gain
-from .linalg import MARGIN, RANK_TOLERANCE, householder, ratio_bound
+from .linalg import MARGIN, RANK_TOLERANCE, householder, ratio_bound, reflect
 
 
 def least_squares(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -60,14 +60,8 @@ def _full_rank_law(J_s: np.ndarray, J_cam: np.ndarray, s: np.ndarray, s_f: np.nd
     V, R = householder(A)
     if not ratio_bound(R) >= MARGIN * RANK_TOLERANCE:
         return qdot, False
-    for j in range(n):  # y = Qᵀ b
-        t, v2 = 0.0, 0.0
-        for i in range(j, m):
-            t += V[i, j] * y[i]
-            v2 += V[i, j] * V[i, j]
-        t *= 2.0 / v2
-        for i in range(j, m):
-            y[i] -= t * V[i, j]
+    for j in range(n):  # y = Qᵀ b = H_{n−1} ⋯ H_0 b
+        reflect(V, j, y)
     for i in range(n - 1, -1, -1):  # R x = y_{1..n}, q̇ = −x
         t = y[i]
         for k in range(i + 1, n):
