@@ -19,11 +19,16 @@ from .runlog import Run  # noqa: E402
 from .simulation import OUTCOMES  # noqa: E402
 
 
-def _save(fig: plt.Figure, path: Path) -> Path:
+def save_figure(fig: plt.Figure, path: Path) -> Path:
+    """Write ``fig`` as a PNG to ``path`` atomically (110 dpi, tight bounding box), close it and return
+    ``path``."""
     with atomic_write(path) as handle:
         fig.savefig(handle, format="png", dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path
+
+
+_save = save_figure  # the sweep module's import until it switches to save_figure
 
 
 def _margins(zoom) -> list[tuple[float, str, str]]:
@@ -60,7 +65,7 @@ def plot_image(run: Run, path: Path) -> Path:
     ax.set_ylabel("v (px)")
     ax.set_title(f"{run.scenario.name}: image-point trajectories ({run.scenario.controller.name})")
     ax.legend(loc="lower left", fontsize=7)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_pose_error(run: Run, path: Path) -> Path:
@@ -75,7 +80,7 @@ def plot_pose_error(run: Run, path: Path) -> Path:
     b.plot(t, [e["tilt"] for e in errors], label="tilt of the optical axis")
     _finish(b, "rotation error (rad)", "t (s)")
     a.set_title(f"{run.scenario.name}: camera pose error (goal frame)")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_feature_error(run: Run, path: Path) -> Path:
@@ -87,7 +92,7 @@ def plot_feature_error(run: Run, path: Path) -> Path:
     ax.set_title(f"{run.scenario.name}: error in the {run.scenario.space.name} space")
     ax.grid(alpha=0.3, which="both")
     ax.legend()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_zoom(run: Run, path: Path) -> Path:
@@ -102,7 +107,7 @@ def plot_zoom(run: Run, path: Path) -> Path:
     b.axhline(0, color="k", lw=0.8)
     _finish(b, "δ (px)", "t (s)")
     a.set_title(f"{run.scenario.name}: zoom and visibility margin")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_depth(run: Run, path: Path) -> Path:
@@ -116,7 +121,7 @@ def plot_depth(run: Run, path: Path) -> Path:
     ax.plot([], [], "k--", label="estimated Ẑ")
     ax.set_title(f"{run.scenario.name}: estimated vs true depth ({run.scenario.estimator})")
     _finish(ax, "depth (m)", "t (s)")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_camera_frames(run: Run, path: Path, count: int = 6) -> Path:
@@ -142,7 +147,7 @@ def plot_camera_frames(run: Run, path: Path, count: int = 6) -> Path:
         ax.axis("off")
         ax.set_title(f"t = {log.t[k]:.1f} s, f = {log.f[k] * 1e3:.1f} mm", fontsize=8)
     fig.suptitle(f"{run.scenario.name}: the camera image ({run.scenario.controller.name})", fontsize=9)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_zoom_rate(run: Run, path: Path) -> Path:
@@ -152,7 +157,7 @@ def plot_zoom_rate(run: Run, path: Path) -> Path:
     ax.axhline(0, color="k", lw=0.8)
     ax.set_title(f"{run.scenario.name}: zoom rate")
     _finish(ax, "ḟ (mm/s)", "t (s)")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_joints(run: Run, path: Path) -> Path:
@@ -170,7 +175,7 @@ def plot_joints(run: Run, path: Path) -> Path:
     ax.set_xlabel("t (s)")
     ax.legend(fontsize=7, ncol=2)
     ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_qp(run: Run, path: Path) -> Path:
@@ -183,7 +188,7 @@ def plot_qp(run: Run, path: Path) -> Path:
     b.step(log.t, log.zoom_limited, where="post", label="zoom on a lens/rate bound")
     _finish(b, "count", "t (s)")
     a.set_title(f"{run.scenario.name}: QP diagnostics")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 FIGURES = {"image": plot_image, "camera_frames": plot_camera_frames, "pose_error": plot_pose_error,
