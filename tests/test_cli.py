@@ -47,9 +47,51 @@ def test_unknown_section_and_bad_value(tmp_path, capsys):
     _fails_with(capsys, ["run", str(_write(tmp_path, "[scene]\npoints = [[0, 0, 1]]\n"))], "scene.points must be a list of at least 3 points")
 
 
-def test_missing_experiment_lists_the_available_ones(capsys):
-    _fails_with(capsys, ["run", "paper-sim9"], "unknown experiment 'paper-sim9'; known: panda-camera, panda-occlusion, panda-qp, panda-qp-joint-limit")
+def test_missing_experiment_lists_the_experiments_groups_and_sweeps(capsys):
+    _fails_with(capsys, ["run", "paper-sim9"], "unknown experiment 'paper-sim9'; experiments: panda-camera, panda-occlusion, "
+                                               "panda-qp, panda-qp-joint-limit")
+    _fails_with(capsys, ["run", "paper-sim9"], "ur5-qp-outside; groups: paper; sweeps (zoomvs sweep NAME): ablation-depth, "
+                                               "ablation-invariant, ablation-visibility, hard-starts")
     _fails_with(capsys, ["run", "missing/file.toml"], "experiment file missing/file.toml does not exist")
+    _fails_with(capsys, ["sweep", "ablation-dept"], "unknown sweep 'ablation-dept'; sweeps: ablation-depth, ablation-invariant")
+
+
+def test_a_sweep_given_to_run_names_the_command_that_runs_it(capsys):
+    _fails_with(capsys, ["run", "hard-starts"], "'hard-starts' is a sweep, not an experiment: run it with zoomvs sweep hard-starts")
+    _fails_with(capsys, ["sweep", "paper-sim2"], "'paper-sim2' is an experiment, not a sweep: run it with zoomvs run paper-sim2")
+    _fails_with(capsys, ["sweep", "paper"], "'paper' is a group of experiments, not a sweep: run it with zoomvs run paper")
+
+
+def test_list_names_every_experiment_group_and_sweep_as_they_load(capsys):
+    from zoomvs.catalog import EXPERIMENTS, names
+    from zoomvs.sweep import load_sweep
+
+    assert main(["list"]) == 0
+    lines = {line.split(" ", 1)[0]: line.split(" ", 1)[1].strip() for line in capsys.readouterr().out.splitlines()}
+    experiments, sweeps = names(EXPERIMENTS), names(EXPERIMENTS, "sweeps")
+    assert list(lines) == ["paper", *experiments, *sweeps]
+    assert lines["paper"].startswith("(group) the paper's simulations 1–3")
+    for name in experiments:
+        assert lines[name] == load_experiment(name).scenario.description != "", name
+    for name in sweeps:
+        sweep = load_sweep(name)
+        assert lines[name] == f"(sweep) {len(sweep.variants)} variants × {len(sweep.starts)} starts on {sweep.base}"
+
+
+def test_list_builds_no_model():
+    """zoomvs list reads the TOML files only: numpy (and the models, the meshes) are never imported."""
+    code = "import sys; from zoomvs.cli import main; main(['list']); print(sorted({'numpy', 'zoomvs.config'} & set(sys.modules)))"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.stdout.splitlines()[-1] == "[]", result.stderr
+
+
+def test_every_argument_has_help():
+    from zoomvs.cli import build_parser
+
+    commands = next(a for a in build_parser()._actions if a.dest == "command").choices
+    for name, parser in commands.items():
+        for action in parser._actions:
+            assert action.help, f"zoomvs {name} {action.dest} has no help text"
 
 
 def test_collinear_reference_points(tmp_path, capsys):

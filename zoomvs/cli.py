@@ -7,25 +7,30 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 from pathlib import Path
+from typing import Any
 
+from . import catalog
 from .errors import ZoomvsError
 
+Settings = dict[str, dict[str, Any]]  #: experiment keys set from the command line: section -> key -> value
 GROUPS = {"paper": "the paper's simulations 1–3 in every feature space, and the f0 = 20 mm stress start"}
 
 
 def _run_one(name: str, out_dir: Path, figures: bool, quiet: bool, view: float | None = None,
-             replay: str | None = None) -> tuple[dict, dict | None]:
+             replay: str | None = None, overrides: Settings | None = None) -> tuple[dict, dict | None]:
     """Run an experiment (and the controllers it compares with), write logs, report and figures; with
-    ``view`` (a speed) show it live in meshcat, with ``replay`` write a standalone replay page."""
+    ``view`` (a speed) show it live in meshcat, with ``replay`` write a standalone replay page (of every
+    controller run); ``overrides`` (section -> key -> value) replace keys of every run's experiment."""
     from .config import load_experiment
     from .metrics import summarize
     from .report import side_by_side, summary_lines, write_figures, write_run_report
     from .runlog import save_run
     from .simulation import simulate
 
-    experiment = load_experiment(name)
+    experiment = load_experiment(name, overrides=overrides)
     _make_folder(out_dir)
     if view is None:
         run = simulate(experiment.scenario)
@@ -36,21 +41,21 @@ def _run_one(name: str, out_dir: Path, figures: bool, quiet: bool, view: float |
             run = simulate(experiment.scenario, on_step=live.on_step)
     summary = summarize(run)
     save_run(out_dir / "log.npz", run, summary)
-    if replay is not None:
-        from .replay import write_replay
-
-        page = write_replay(out_dir / "log.npz", replay)
-        if not quiet:
-            print(f"replay        {page.path} ({page.size / 1e6:.1f} MB): open it in a browser; add #t=SECONDS to start paused there")
     comparisons = []
     for other in experiment.compare:
-        other_run = simulate(load_experiment(name, controller=other).scenario)
+        other_run = simulate(load_experiment(name, controller=other, overrides=overrides).scenario)
         other_summary = summarize(other_run)
         folder = f"compare-{other}"
         save_run(out_dir / folder / "log.npz", other_run, other_summary)
         if figures:
             write_figures(other_run, out_dir / folder / "figures")
         comparisons.append((other_summary, folder))
+    if replay is not None:  # after the compare-*/log.npz logs are saved: the page shows them beside the run
+        from .replay import write_replay
+
+        page = write_replay(out_dir / "log.npz", replay)
+        if not quiet:
+            print(f"replay        {page.path} ({page.size / 1e6:.1f} MB): open it in a browser; add #t=SECONDS to start paused there")
     if figures:
         write_run_report(run, summary, experiment.paper, out_dir, comparisons=comparisons)
     if not quiet:
@@ -71,18 +76,23 @@ def _make_folder(path: Path) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .config import available_experiments, load_experiment
-    from .files import write_text
     from .live import check_speed
-    from .report import comparison_table
 
     out = Path(args.out)
     check_speed(args.speed)
+    _check_name(args.experiment, "experiment")
+    from .config import SCHEMA
+    from .schema import check_settings
+
+    overrides = check_settings(_overrides(args.set), SCHEMA, "--set")  # messages name --set, not the file
     if args.experiment in GROUPS and (args.view or args.replay):
         raise ZoomvsError(f"--view and --replay take one experiment, not the group {args.experiment!r}")
     if args.experiment in GROUPS:
-        names = [n for n in available_experiments() if load_experiment(n).group == args.experiment]
-        rows = [_run_one(n, out / args.experiment / n, not args.no_figures, args.quiet) for n in names]
+        from .files import write_text
+        from .report import comparison_table
+
+        rows = [_run_one(n, out / args.experiment / n, not args.no_figures, args.quiet, overrides=overrides)
+                for n in _group(args.experiment)]
         table = comparison_table(rows)
         path = out / args.experiment / "comparison.md"
         write_text(path, f"# zoomvs: {GROUPS[args.experiment]}\n\n{table}\n")
@@ -95,23 +105,54 @@ def cmd_run(args: argparse.Namespace) -> int:
         check_page_path(args.replay, "--replay")  # before the run, not after it
     name = Path(args.experiment).stem
     _run_one(args.experiment, out / name, not args.no_figures, args.quiet, view=args.speed if args.view else None,
-             replay=args.replay)
+             replay=args.replay, overrides=overrides)
     return 0
 
 
-def cmd_list(args: argparse.Namespace) -> int:
-    from .config import available_experiments, load_experiment
+def _group(group: str) -> list[str]:
+    """The shipped experiments of a group (their ``group`` key, inherited through ``extends``)."""
+    return [name for name in catalog.names(catalog.EXPERIMENTS)
+            if catalog.read_experiment(catalog.folder(catalog.EXPERIMENTS) / f"{name}.toml").get("group") == group]
 
+
+def _check_name(name: str, kind: str) -> None:
+    """A ZoomvsError if ``name`` is neither a file path nor a shipped ``kind`` ("experiment": an experiment or
+    a group; "sweep"), listing what there is (and which command runs it, if it is the other kind)."""
+    if catalog.is_path(name):
+        return
+    experiments, sweeps = catalog.names(catalog.EXPERIMENTS), catalog.names(catalog.EXPERIMENTS, "sweeps")
+    runnable = [*experiments, *GROUPS] if kind == "experiment" else sweeps
+    if name in runnable:
+        return
+    if kind == "experiment" and name in sweeps:
+        raise ZoomvsError(f"{name!r} is a sweep, not an experiment: run it with zoomvs sweep {name}")
+    if kind == "sweep" and name in [*experiments, *GROUPS]:
+        what = "a group of experiments" if name in GROUPS else "an experiment"
+        raise ZoomvsError(f"{name!r} is {what}, not a sweep: run it with zoomvs run {name}")
+    if kind == "sweep":
+        raise ZoomvsError(f"unknown sweep {name!r}; sweeps: {', '.join(sweeps)}")
+    raise ZoomvsError(f"unknown experiment {name!r}; experiments: {', '.join(experiments)}; groups: {', '.join(GROUPS)}; "
+                      f"sweeps (zoomvs sweep NAME): {', '.join(sweeps)}")
+
+
+def _overrides(settings: list[tuple[str, str, Any]]) -> Settings:
+    """The ``--set SECTION.KEY=VALUE`` options as section -> key -> value (a later one wins)."""
+    overrides: Settings = {}
+    for section, key, value in settings:
+        overrides.setdefault(section, {})[key] = value
+    return overrides
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    """The shipped experiments, groups and sweeps, read from their TOML files (no model is built)."""
+    shipped = catalog.folder(catalog.EXPERIMENTS)
     for group, text in GROUPS.items():
         print(f"{group:28s} (group) {text}")
-    for name in available_experiments():
-        print(f"{name:28s} {load_experiment(name).scenario.description}")
-    from . import catalog
-    from .sweep import load_sweep
-
-    for name in catalog.names("zoomvs.experiments", "sweeps"):
-        sweep = load_sweep(name)
-        print(f"{name:28s} (sweep) {len(sweep.variants)} variants × {len(sweep.starts)} starts on {sweep.base}")
+    for name in catalog.names(catalog.EXPERIMENTS):
+        print(f"{name:28s} {catalog.read_experiment(shipped / f'{name}.toml').get('description', '')}")
+    for name in catalog.names(catalog.EXPERIMENTS, "sweeps"):
+        variants, starts, bases = catalog.sweep_outline(shipped / "sweeps" / f"{name}.toml")
+        print(f"{name:28s} (sweep) {variants} variants × {starts} starts on {', '.join(bases)}")
     return 0
 
 
@@ -143,11 +184,12 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import InlineExecutor, dask_executor, load_sweep, run_sweep, summary_table, write_outputs
-
     if args.workers < 0:
         raise ZoomvsError(f"--workers must be 0 (all cores) or a number of processes (got {args.workers})")
-    sweep = load_sweep(args.sweep, count=args.starts)
+    _check_name(args.sweep, "sweep")
+    from .sweep import InlineExecutor, dask_executor, load_sweep, run_sweep, summary_table, write_outputs
+
+    sweep = load_sweep(args.sweep, count=args.starts, overrides=_overrides(args.set))  # checks them
     out = Path(args.out) / sweep.name
     if args.scheduler:
         executor = dask_executor(args.scheduler)
@@ -163,6 +205,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     write_outputs(sweep, rows, out)
     print(summary_table(rows))
     print(f"wrote {out / 'runs.csv'}, {out / 'summary.md'}")
+    if args.replay_failures:
+        from .sweep import write_failure_replays
+
+        pages = write_failure_replays(out, args.replay_failures)
+        print(f"replay pages of {len(pages)} failed runs" + "".join(f"\n  {page}" for page in pages) if pages
+              else "replay pages: no run failed")
     return 0
 
 
@@ -184,11 +232,27 @@ def _count(text: str) -> int:
     return value
 
 
+def _setting(text: str) -> tuple[str, str, Any]:
+    """``SECTION.KEY=VALUE`` as (section, key, value), the value read as TOML (a bare word: a string)."""
+    name, equals, value = text.partition("=")
+    section, dot, key = name.strip().partition(".")
+    if not (equals and dot and section and key) or "." in key:
+        raise argparse.ArgumentTypeError(f"must be SECTION.KEY=VALUE, such as run.t_max=5 (got {text!r})")
+    return section, key, catalog.parse_value(value.strip())
+
+
+SET_HELP = ("set an experiment key as a TOML file would: SECTION.KEY=VALUE, the value a TOML value (5, 0.5, "
+            "'\"moment\"', [640, 480], true) or a bare word (a string), e.g. --set run.t_max=5 --set "
+            "features.space=moment; repeatable (a later one wins), checked like the file's keys")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="zoomvs", description="Depth-adaptive zooming visual servoing.")
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                                help="run, list, bench, sweep or replay (zoomvs COMMAND --help for its options)")
     run = sub.add_parser("run", help="run an experiment (a shipped name, a TOML path, or the group 'paper')")
-    run.add_argument("experiment")
+    run.add_argument("experiment", help="a shipped experiment's name (see zoomvs list), an experiment TOML file's path, "
+                                        "or the group 'paper' (its experiments one after the other, and a comparison table)")
     run.add_argument("--out", default="runs", help="output folder (default: runs/)")
     run.add_argument("--no-figures", action="store_true", help="write the log only, no report or figures")
     run.add_argument("--quiet", action="store_true", help="do not print the run summaries")
@@ -196,8 +260,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--speed", type=float, default=1.0,
                      help="live view pace, × real time: a finite number ≥ 0 (0: as fast as possible; default 1)")
     run.add_argument("--replay", metavar="FILE", help="also write a standalone replay page (HTML) of the run")
+    run.add_argument("--set", action="append", type=_setting, default=[], metavar="SECTION.KEY=VALUE",
+                     help=SET_HELP + "; applies to every run: the compared controllers' and a group's too")
     run.set_defaults(func=cmd_run)
-    lst = sub.add_parser("list", help="list the shipped experiments")
+    lst = sub.add_parser("list", help="list the shipped experiments, groups and sweeps")
     lst.set_defaults(func=cmd_list)
     bench = sub.add_parser("bench", help="benchmark the control step")
     bench.add_argument("target", choices=["paper", "panda", "sweep"],
@@ -212,12 +278,17 @@ def build_parser() -> argparse.ArgumentParser:
                        help="with --against: rounds, each a block of steps/rounds steps of each (default 30)")
     bench.set_defaults(func=cmd_bench)
     sweep = sub.add_parser("sweep", help="run an ablation sweep on all cores or on a Dask cluster (resumable)")
-    sweep.add_argument("sweep", help="a shipped sweep name or a sweep TOML path")
+    sweep.add_argument("sweep", help="a shipped sweep's name (see zoomvs list) or a sweep TOML file's path")
     sweep.add_argument("--workers", type=int, default=0, help="local processes (default: all cores; 1 runs inline)")
     sweep.add_argument("--scheduler", metavar="ADDRESS", help="run on the Dask distributed scheduler at ADDRESS")
     sweep.add_argument("--starts", type=_count, help="override the number of starts per variant")
     sweep.add_argument("--out", default="runs/sweeps", help="output folder (default runs/sweeps/)")
     sweep.add_argument("--quiet", action="store_true", help="no progress bar")
+    sweep.add_argument("--set", action="append", type=_setting, default=[], metavar="SECTION.KEY=VALUE",
+                       help=SET_HELP + "; applies to every run of the sweep, and the sweep's factors win over it "
+                                       "(a variant's factor sets its own keys)")
+    sweep.add_argument("--replay-failures", type=_count, metavar="N",
+                       help="after the sweep, write replay pages (HTML) of up to N failed runs and print their paths")
     sweep.set_defaults(func=cmd_sweep)
     replay = sub.add_parser("replay", help="replay a run log in meshcat (served on 127.0.0.1), or as one HTML file that opens offline")
     replay.add_argument("log", help="a run log (log.npz written by 'zoomvs run')")
@@ -230,10 +301,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .live import raise_on_sigterm
-
     args = build_parser().parse_args(argv)
-    raise_on_sigterm()  # SIGTERM exits 143 through the cleanup of open files and servers
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)  # SIGTERM exits 143 through the cleanup of open files and servers
     try:
         return args.func(args)
     except ZoomvsError as exc:
@@ -250,6 +319,12 @@ def main(argv: list[str] | None = None) -> int:
         if isinstance(cause, SystemExit):
             raise cause from None
         raise
+
+
+def _exit_on_sigterm(signum: int, frame) -> None:
+    """SIGTERM as SystemExit(128 + 15), so that context managers (files, servers) clean up; here, not in
+    zoomvs.live, whose import (numpy, pinocchio) would cost zoomvs list most of its time."""
+    raise SystemExit(128 + signum)
 
 
 def _interrupted() -> int:

@@ -143,45 +143,16 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[Any, str], Any], Any]]] = {
 # ---------------------------------------------------------------- finding and reading files
 def experiments_dir() -> Path:
     """The folder of the shipped experiment files."""
-    return catalog.folder("zoomvs.experiments")
+    return catalog.folder(catalog.EXPERIMENTS)
 
 
 def available_experiments() -> list[str]:
-    return catalog.names("zoomvs.experiments")
+    return catalog.names(catalog.EXPERIMENTS)
 
 
 def experiment_path(name_or_path: str) -> Path:
     """A shipped experiment by name, or any TOML file by path."""
-    return catalog.locate(name_or_path, "zoomvs.experiments", "experiment")
-
-
-def _chain(path: Path) -> list[tuple[Path, dict[str, Any]]]:
-    """``path`` and the files it ``extends``, child first, each with its TOML data (``extends`` removed).
-    A parent is a file beside its child, else a shipped experiment or a path."""
-    chain: list[tuple[Path, dict[str, Any]]] = []
-    while True:
-        if path.resolve() in [p.resolve() for p, _ in chain]:
-            raise ConfigError(f"{path}: 'extends' makes a cycle ({' -> '.join(p.name for p, _ in chain)} -> {path.name})")
-        data = catalog.read_toml(path)
-        chain.append((path, data))
-        parent = data.pop("extends", None)
-        if parent is None:
-            return chain
-        if not isinstance(parent, str):
-            raise ConfigError(f"{path}: 'extends' must be an experiment name or a file path")
-        candidate = path.parent / parent
-        path = candidate if candidate.suffix == ".toml" and candidate.is_file() else experiment_path(parent)
-
-
-def _read(path: Path) -> dict[str, Any]:
-    """Raw TOML of ``path`` with its ``extends`` chain merged: a child's keys win, its sections are
-    merged key by key, and a description is not inherited."""
-    merged: dict[str, Any] = {}
-    for _, data in reversed(_chain(path)):
-        merged.pop("description", None)
-        for key, value in data.items():
-            merged[key] = {**merged[key], **value} if isinstance(value, dict) and isinstance(merged.get(key), dict) else value
-    return merged
+    return catalog.locate(name_or_path, catalog.EXPERIMENTS, "experiment")
 
 
 def definition_files(name_or_path: str) -> list[Path]:
@@ -191,8 +162,8 @@ def definition_files(name_or_path: str) -> list[Path]:
     from .robot import robot_path
 
     path = experiment_path(name_or_path)
-    files = [p for p, _ in _chain(path)]
-    plant = _read(path).get("plant")
+    files = [p for p, _ in catalog.experiment_chain(path)]
+    plant = catalog.read_experiment(path).get("plant")
     if isinstance(plant, dict) and plant.get("type") == "arm" and isinstance(plant.get("robot"), str):
         files.append(robot_path(plant["robot"]))
     return files
@@ -333,7 +304,7 @@ def load_experiment(name_or_path: str, controller: str | None = None,
     ``controller`` replaces the file's controller law (to run a comparison); ``overrides`` (section ->
     key -> value, as in the file; None removes a key) replace keys before validation (sweeps use it)."""
     path = experiment_path(name_or_path)
-    raw = _read(path)
+    raw = catalog.read_experiment(path)
     for section, values in (overrides or {}).items():  # a None value removes the key
         raw[section] = {k: v for k, v in {**raw.get(section, {}), **values}.items() if v is not None}
     cfg = validate(raw, path, SCHEMA)

@@ -130,3 +130,20 @@ def validate(data: dict[str, Any], path: Path, schema_by_section: dict[str, dict
                 raise ConfigError(f"{path}: missing section [{section}]")
             out[section] = {key: default for key, (_, default) in schema.items()}
     return out
+
+
+def check_settings(settings: dict[str, dict[str, Any]], schema_by_section: dict[str, dict[str, tuple[Check, Any]]],
+                   label: str) -> dict[str, dict[str, Any]]:
+    """Keys set from outside a file (section -> key -> value, such as the command line's ``--set``) checked
+    one by one against a schema, each named ``label SECTION.KEY`` in the messages; returned as given (the
+    file's validation then sees them as its own keys)."""
+    for section, values in settings.items():
+        if not section or section not in schema_by_section:
+            raise ConfigError(f"{label} {section}.{next(iter(values))}: unknown section [{section}]; allowed: "
+                              f"{', '.join(s for s in schema_by_section if s)}")
+        schema = schema_by_section[section]
+        for key, value in values.items():
+            if key not in schema:
+                raise ConfigError(f"{label} {section}.{key}: unknown key; allowed in [{section}]: {', '.join(schema)}")
+            schema[key][0](value, f"{label} {section}.{key}")
+    return settings
