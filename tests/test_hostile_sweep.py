@@ -13,7 +13,7 @@ import pytest
 
 from zoomvs.cli import main
 from zoomvs.robot import robot_path
-from zoomvs.sweep import _version
+from zoomvs.sweep.definition import _version
 
 from hostile import refused
 
