@@ -69,7 +69,7 @@ EXPERIMENTS = {
                                "e.toml: plant.substep_s = 1e-300 s must lie in [run.dt / 10,000, run.dt] = [1e-07, 0.001] s"),
     "bench steps 0": ({}, ["bench", "paper", "--steps", "0"],
                       "argument --steps: must be at least 1 (got 0) (see zoomvs bench --help)"),
-    "unknown command": ({}, ["nosuch"], "argument command: invalid choice: 'nosuch'"),
+    "unknown command": ({}, ["nosuch"], "argument COMMAND: invalid choice: 'nosuch' (choose from 'run', 'list', 'bench', 'sweep', 'replay')"),
 }
 
 

@@ -249,7 +249,7 @@ SET_HELP = ("set an experiment key as a TOML file would: SECTION.KEY=VALUE, the 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="zoomvs", description="Depth-adaptive zooming visual servoing.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
-                                help="run, list, bench, sweep or replay (zoomvs COMMAND --help for its options)")
+                                help="one of these (zoomvs COMMAND --help: its options)")
     run = sub.add_parser("run", help="run an experiment (a shipped name, a TOML path, or the group 'paper')")
     run.add_argument("experiment", help="a shipped experiment's name (see zoomvs list), an experiment TOML file's path, "
                                         "or the group 'paper' (its experiments one after the other, and a comparison table)")
