@@ -1,6 +1,7 @@
 """``--set SECTION.KEY=VALUE`` on ``zoomvs run``: keys changed without writing a TOML file, checked like
 the file's keys (an unknown key or a bad value: one line naming it, exit status 2, nothing written)."""
 
+import csv
 from pathlib import Path
 
 import pytest
@@ -58,3 +59,21 @@ def test_a_setting_that_contradicts_the_file_names_the_file(tmp_path):
     """A value valid alone but not with the file's other keys is reported as the file's keys are."""
     refused(["run", "paper-sim2", "--set", "zoom.delta_min=120"], tmp_path,
             "delta_min (120 px) must be smaller than delta_max (100 px)")
+
+
+def test_set_and_replay_failures_on_a_sweep(tmp_path, capsys):
+    """--set reaches every run of a sweep (run.t_max = 1: each run times out, a failure), and
+    --replay-failures N writes the pages of N of the failed runs and prints their paths."""
+    sweep = tmp_path / "s.toml"
+    sweep.write_text('base = "paper-sim2"\n[factors]\ncontroller = ["pseudo-inverse", "qp"]\n[starts]\ncount = 2\n'
+                     'rotvec_min = [0.0, 0.0, -0.3]\nrotvec_max = [0.0, 0.0, 0.3]\nposition_min = [0.3, 0.0, -0.2]\n'
+                     'position_max = [0.6, 0.3, 0.1]\nf_mm = [12.0, 14.0]\n')
+    argv = ["sweep", str(sweep), "--workers", "1", "--quiet", "--out", str(tmp_path / "out"), "--set", "run.t_max=1",
+            "--replay-failures", "3"]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out.splitlines()
+    rows = list(csv.DictReader((tmp_path / "out" / "s" / "runs.csv").open()))
+    assert len(rows) == 4 and {row["outcome"] for row in rows} == {"timeout"} and {float(row["time_s"]) for row in rows} == {1.0}
+    assert printed[-4] == "replay pages of 3 failed runs:"
+    pages = [Path(line.strip()) for line in printed[-3:]]
+    assert all(page.parent == tmp_path / "out" / "s" / "replays" and page.suffix == ".html" and page.is_file() for page in pages)

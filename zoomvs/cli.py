@@ -202,15 +202,15 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     print(f"sweep {sweep.name}: {len(sweep.variants)} variants × {len(sweep.starts)} starts → {out}", flush=True)
     with executor:
         rows = run_sweep(sweep, executor, out, progress=not args.quiet)
-    write_outputs(sweep, rows, out)
+    written = write_outputs(sweep, rows, out)
     print(summary_table(rows))
-    print(f"wrote {out / 'runs.csv'}, {out / 'summary.md'}")
+    print(f"wrote {', '.join(map(str, written))}")
     if args.replay_failures:
         from .sweep import write_failure_replays
 
         pages = write_failure_replays(out, args.replay_failures)
-        print(f"replay pages of {len(pages)} failed runs" + "".join(f"\n  {page}" for page in pages) if pages
-              else "replay pages: no run failed")
+        print(f"replay pages of {len(pages)} failed runs:" + "".join(f"\n  {page}" for page in pages) if pages
+              else "replay pages: none (no failed run to replay)")
     return 0
 
 
@@ -253,13 +253,13 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run an experiment (a shipped name, a TOML path, or the group 'paper')")
     run.add_argument("experiment", help="a shipped experiment's name (see zoomvs list), an experiment TOML file's path, "
                                         "or the group 'paper' (its experiments one after the other, and a comparison table)")
-    run.add_argument("--out", default="runs", help="output folder (default: runs/)")
+    run.add_argument("--out", default="runs", metavar="DIR", help="output folder (default: runs/)")
     run.add_argument("--no-figures", action="store_true", help="write the log only, no report or figures")
     run.add_argument("--quiet", action="store_true", help="do not print the run summaries")
     run.add_argument("--view", action="store_true", help="show the run live in meshcat (served on 127.0.0.1)")
     run.add_argument("--speed", type=float, default=1.0,
                      help="live view pace, × real time: a finite number ≥ 0 (0: as fast as possible; default 1)")
-    run.add_argument("--replay", metavar="FILE", help="also write a standalone replay page (HTML) of the run")
+    run.add_argument("--replay", metavar="FILE", help="also write a standalone replay page (HTML) of the run and of the controllers it compares with")
     run.add_argument("--set", action="append", type=_setting, default=[], metavar="SECTION.KEY=VALUE",
                      help=SET_HELP + "; applies to every run: the compared controllers' and a group's too")
     run.set_defaults(func=cmd_run)
@@ -279,14 +279,15 @@ def build_parser() -> argparse.ArgumentParser:
     bench.set_defaults(func=cmd_bench)
     sweep = sub.add_parser("sweep", help="run an ablation sweep on all cores or on a Dask cluster (resumable)")
     sweep.add_argument("sweep", help="a shipped sweep's name (see zoomvs list) or a sweep TOML file's path")
-    sweep.add_argument("--workers", type=int, default=0, help="local processes (default: all cores; 1 runs inline)")
+    sweep.add_argument("--workers", type=int, default=0, metavar="N", help="local processes (default: all cores; 1 runs inline)")
     sweep.add_argument("--scheduler", metavar="ADDRESS", help="run on the Dask distributed scheduler at ADDRESS")
-    sweep.add_argument("--starts", type=_count, help="override the number of starts per variant")
-    sweep.add_argument("--out", default="runs/sweeps", help="output folder (default runs/sweeps/)")
+    sweep.add_argument("--starts", type=_count, metavar="N", help="override the number of starts per variant")
+    sweep.add_argument("--out", default="runs/sweeps", metavar="DIR", help="output folder (default runs/sweeps/)")
     sweep.add_argument("--quiet", action="store_true", help="no progress bar")
     sweep.add_argument("--set", action="append", type=_setting, default=[], metavar="SECTION.KEY=VALUE",
-                       help=SET_HELP + "; applies to every run of the sweep, and the sweep's factors win over it "
-                                       "(a variant's factor sets its own keys)")
+                       help=SET_HELP + "; applies to every run of the sweep, over the keys of its base experiments and "
+                                       "of the sweep file; the sweep's factors win over it (a variant's factor "
+                                       "sets its own keys)")
     sweep.add_argument("--replay-failures", type=_count, metavar="N",
                        help="after the sweep, write replay pages (HTML) of up to N failed runs and print their paths")
     sweep.set_defaults(func=cmd_sweep)
