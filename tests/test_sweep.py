@@ -1,6 +1,7 @@
 """Ablation sweeps: deterministic on any executor, resumable after a killed driver, clear errors."""
 
 import json
+import math
 import signal
 import subprocess
 import sys
@@ -10,8 +11,8 @@ from concurrent.futures import ProcessPoolExecutor
 import pytest
 
 from zoomvs.cli import main
-from zoomvs.errors import ConfigError
-from zoomvs.sweep import InlineExecutor, load_sweep, run_sweep, wilson
+from zoomvs.errors import ConfigError, ZoomvsError
+from zoomvs.sweep import InlineExecutor, load_results, load_sweep, run_sweep, wilson, write_failure_replays
 
 SMALL = """base = "panda-qp-lens-limit"
 [factors]
@@ -124,9 +125,15 @@ def test_an_unreachable_scheduler_fails_fast(tmp_path, capsys):
     assert time.time() - start < 30
 
 
-def test_wilson_interval():
+def test_wilson_interval_is_scipys():
+    from scipy.stats import binomtest
+
     lo, hi = wilson(50, 100)
     assert lo == pytest.approx(0.404, abs=1e-3) and hi == pytest.approx(0.596, abs=1e-3)
+    for k, n in [(0, 8), (2, 9), (8, 8), (137, 200)]:
+        interval = binomtest(k, n).proportion_ci(method="wilson")
+        assert wilson(k, n) == (interval.low, interval.high)
+    assert all(math.isnan(x) for x in wilson(0, 0))
     with pytest.raises(ConfigError):
         load_sweep("no-such-sweep")
 
@@ -248,3 +255,104 @@ def test_the_space_factor_selects_the_moment_space_with_its_angle():
     overrides = overrides_of({"space": "moment-angle"}, {})
     assert overrides["features"] == {"space": "moment", "moment_angle": True}
     assert load_experiment("paper-sim2", overrides=overrides).scenario.space.name == "moment-angle"
+
+
+def test_runs_parquet_holds_the_rows_of_runs_csv_and_load_results_reads_it(tmp_path):
+    import pandas as pd
+
+    from zoomvs.sweep.store import COLUMN_TYPES
+
+    path = _sweep_file(tmp_path, count=2)
+    assert main(["sweep", str(path), "--workers", "1", "--quiet", "--out", str(tmp_path / "o")]) == 0
+    folder = tmp_path / "o" / "small"
+    assert {"runs.csv", "runs.parquet", "summary.md", "sweep.png", "results.jsonl"} == {p.name for p in folder.iterdir()}
+    results = load_results(folder)
+    assert list(results.columns) == list(COLUMN_TYPES) and len(results) == 4
+    assert results["start"].dtype == "int64" and results["success"].dtype == bool
+    missing = {column: [""] for column, kind in COLUMN_TYPES.items() if kind is not str}  # an empty text stays ""
+    csv = pd.read_csv(folder / "runs.csv", keep_default_na=False, na_values=missing)
+    pd.testing.assert_frame_equal(results, csv, check_dtype=False)
+    store = sorted((json.loads(line) for line in (folder / "results.jsonl").read_text().splitlines()[1:]),
+                   key=lambda r: (r["variant"], r["start"]))
+    pd.testing.assert_frame_equal(results, pd.DataFrame(store, columns=list(COLUMN_TYPES)).astype(results.dtypes))
+
+
+def test_load_results_names_the_folder_without_results(tmp_path):
+    with pytest.raises(ZoomvsError, match=f"^{tmp_path / 'none'} holds no sweep results \\(runs.parquet\\)$"):
+        load_results(tmp_path / "none")
+    sweep = load_sweep(_sweep_file(tmp_path, count=1, t_max=0.1))
+    run_sweep(sweep, InlineExecutor(), tmp_path / "runs" / "small", progress=False)  # stored, not written out
+    with pytest.raises(ZoomvsError, match="small: the sweep has not finished \\(results.jsonl but no runs.parquet\\)"):
+        load_results(tmp_path / "runs" / "small")
+    (tmp_path / "runs" / "small" / "runs.parquet").write_text("not parquet")
+    with pytest.raises(ZoomvsError, match="runs.parquet cannot be read as sweep results"):
+        load_results(tmp_path / "runs" / "small")
+    (tmp_path / "runs" / "small" / "runs.parquet").unlink()
+    (tmp_path / "runs" / "other").mkdir()
+    (tmp_path / "runs" / "other" / "runs.parquet").write_bytes(b"")
+    with pytest.raises(ZoomvsError, match="runs holds no sweep results \\(runs.parquet\\); the sweeps in it: other$"):
+        load_results(tmp_path / "runs")
+
+
+def test_overrides_reach_every_run_under_the_factors(tmp_path, capsys):
+    from zoomvs.sweep import overrides_of
+
+    path = _sweep_file(tmp_path, count=1, t_max=2.0)
+    sweep = load_sweep(path, overrides={"run": {"t_max": 0.3}, "controller": {"law": "qp", "gain": 0.7}})
+    assert sweep.run["t_max"] == 0.3 and sweep.sections == {"controller": {"law": "qp", "gain": 0.7}}
+    assert sweep.digest != load_sweep(path).digest
+    for variant in sweep.variants:  # the factor controller wins over --set controller.law
+        assert overrides_of(variant, sweep.run, sweep.sections)["controller"] == {"law": variant["controller"], "gain": 0.7}
+    rows = run_sweep(sweep, InlineExecutor(), tmp_path / "o", progress=False)
+    assert [r["time_s"] for r in rows] == pytest.approx([0.3, 0.3])  # both laws stopped at the --set time limit
+    law, qp = ({k: v for k, v in r.items() if k not in ("variant", "wall_s")} for r in rows)
+    assert rows[0]["variant"] == "controller=pseudo-inverse" and law != qp  # two laws ran, not the --set one twice
+    with pytest.raises(ConfigError, match="results.jsonl was written with --set controller.gain=0.7 --set controller.law=\"qp\" "
+                                          "--set run.t_max=0.3 \\(this sweep: no --set\\); refusing to mix results"):
+        run_sweep(load_sweep(path), InlineExecutor(), tmp_path / "o", progress=False)
+    for overrides, message in [({"scene": {"scale": 2.0}}, "--set scene.scale: a sweep cannot set [scene] for every run; "
+                                                           "allowed sections: camera, features,"),
+                               ({"run": {"tmax": 1.0}}, "--set run.tmax: unknown key; allowed in [run]: "),
+                               ({"run": {"t_max": -1.0}}, "--set run.t_max must be positive (got -1.0)")]:
+        with pytest.raises(ConfigError) as refused:
+            load_sweep(path, overrides=overrides)
+        assert str(refused.value).startswith(message), refused.value
+
+
+def test_the_progress_bar_is_on_stderr_unless_quiet(tmp_path, capsys):
+    sweep = load_sweep(_sweep_file(tmp_path, count=1, t_max=0.1))
+    run_sweep(sweep, InlineExecutor(), tmp_path / "a", progress=True)
+    out, err = capsys.readouterr()
+    assert out == "" and "small: 100%" in err and "2/2" in err
+    run_sweep(sweep, InlineExecutor(), tmp_path / "b", progress=False)
+    assert capsys.readouterr() == ("", "")
+    assert main(["sweep", str(sweep.path), "--workers", "1", "--quiet", "--out", str(tmp_path / "c")]) == 0
+    assert capsys.readouterr().err == ""
+
+
+def test_failed_runs_get_replay_pages_of_the_same_runs(tmp_path):
+    from zoomvs.runlog import load_run
+
+    path = tmp_path / "tiny.toml"  # on the free camera, 0.2 s: every run fails (the time limit)
+    path.write_text(SMALL.replace("panda-qp-lens-limit", "paper-sim2").replace("f_mm = [20.0, 22.0]", "f_mm = [12.0, 16.0]")
+                    .replace("position_min = [-0.02, -0.02, -0.03]", "position_min = [0.3, 0.0, -0.2]")
+                    .replace("position_max = [0.02, 0.02, 0.01]", "position_max = [0.4, 0.1, 0.0]")
+                    .replace("COUNT", "2").replace("T_MAX", "0.2"))
+    sweep = load_sweep(path, overrides={"controller": {"gain": 0.5}})
+    out = tmp_path / "o"
+    rows = run_sweep(sweep, InlineExecutor(), out, progress=False)
+    assert len(rows) == 4 and not any(r["success"] for r in rows)
+    pages = write_failure_replays(out, 3)
+    names = ["controller=pseudo-inverse,start=0", "controller=pseudo-inverse,start=1", "controller=qp,start=0"]
+    assert pages == [out / "replays" / f"{name}.html" for name in names]
+    for page, row in zip(pages, rows):
+        assert page.read_text().startswith("<!DOCTYPE html>") and page.stat().st_size > 10_000
+        _, _, meta = load_run(page.with_suffix(".npz"))  # the log of the run done again: the stored row's run
+        assert meta["summary"]["outcome"] == row["outcome"] and meta["summary"]["time_s"] == row["time_s"]
+        assert meta["summary"]["final"]["rotation_rad"] == row["err_rotation_rad"]
+    assert len(write_failure_replays(out, 10)) == 4
+    path.write_text(path.read_text().replace("seed = 2", "seed = 3"))
+    with pytest.raises(ZoomvsError, match=f"results.jsonl was written with another version of {path}: its runs cannot"):
+        write_failure_replays(out, 1)
+    with pytest.raises(ZoomvsError, match="holds no sweep results \\(results.jsonl\\)"):
+        write_failure_replays(tmp_path, 1)
