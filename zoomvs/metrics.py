@@ -19,6 +19,9 @@ JOINT_LIMIT_TOLERANCE = 1e-9
 SETTLE_TRANSLATION_PER_DEPTH = 1e-3 / 2.0  #: m of translation tolerance per m of mean goal depth
 SETTLE_ROTATION = 1e-3  #: rad
 
+#: a difference of relative depths below this is the round-off of the division by the mean
+RELATIVE_DEPTH_RESOLUTION = 1e-12
+
 
 def _goal_errors(X_WC: np.ndarray, X_goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per logged step, the camera centre in the goal camera frame (k, 3; m) and the total rotation angle
@@ -74,6 +77,24 @@ def time_to_converge(run: Run) -> float | None:
     return float(run.log.t[outside[-1] + 1 if len(outside) else 0])
 
 
+def relative_depths(eps: np.ndarray) -> np.ndarray:
+    """The depths Z = 1/ε of each step divided by their mean, (k, n) from the inverse depths (k, n): the
+    target's shape, without the common scale that a K-invariant space cannot observe."""
+    Z = 1.0 / eps
+    return Z / Z.mean(axis=-1, keepdims=True)
+
+
+def depth_scale(eps_hat: np.ndarray, eps_true: np.ndarray) -> np.ndarray:
+    """c = mean Ẑ / mean Z per step, (k,): the common scale of the estimated depths."""
+    return (1.0 / eps_hat).mean(axis=-1) / (1.0 / eps_true).mean(axis=-1)
+
+
+def relative_depth_error(eps_hat: np.ndarray, eps_true: np.ndarray) -> float:
+    """max_i |Ẑ_i / mean Ẑ − Z_i / mean Z| of one step, in %; 0 below :data:`RELATIVE_DEPTH_RESOLUTION`."""
+    error = float(np.abs(relative_depths(eps_hat) - relative_depths(eps_true)).max())
+    return 0.0 if error < RELATIVE_DEPTH_RESOLUTION else error * 100.0
+
+
 def _pose_figures(run: Run, k: int) -> dict[str, float]:
     e = pose_error(run.log.X_WC[k], run.scenario.X_goal)
     x, y, z = np.abs(e["translation"]) * 1e3
@@ -96,7 +117,9 @@ def summarize(run: Run) -> dict:
     time (None if the run ended earlier). Time outside counts steps with any point outside the image
     (or inside the δ_min margin) × dt. ``retreat_mm`` and ``time_to_converge_s`` (None: never settled)
     are defined by :func:`retreat` and :func:`time_to_converge`, within ``settle_translation_mm`` and
-    ``settle_rotation_rad``."""
+    ``settle_rotation_rad``. The depth estimate: the largest |Ẑ − Z|, the largest error of the relative
+    depths (:func:`relative_depths`, in %) and the common scale mean Ẑ / mean Z (``depth_scale_observable`` is
+    False in a K-invariant space, which cannot observe it)."""
     sc, log = run.scenario, run.log
     k_last = len(log.t) - 1
     cam = sc.camera
@@ -152,4 +175,8 @@ def summarize(run: Run) -> dict:
         "qp_solve_time_median_us": float(np.median(log.solve_time) * 1e6) if log.solve_time.any() else None,
         "final_depth_error_max_mm": float(depth_err.max()),
         "initial_depth_error_max_mm": float(np.abs(1.0 / log.eps_hat[0] - 1.0 / log.eps_true[0]).max() * 1e3),
+        "final_relative_depth_error_max_pct": relative_depth_error(log.eps_hat[-1], log.eps_true[-1]),
+        "initial_relative_depth_error_max_pct": relative_depth_error(log.eps_hat[0], log.eps_true[0]),
+        "final_depth_scale": float(depth_scale(log.eps_hat[-1], log.eps_true[-1])),
+        "depth_scale_observable": not sc.space.invariant,
     }
