@@ -8,7 +8,8 @@ import pytest
 
 from zoomvs.config import load_experiment
 from zoomvs.geometry import pose_error
-from zoomvs.metrics import SETTLE_ROTATION, retreat, settle_tolerance, time_to_converge
+from zoomvs.metrics import (SETTLE_ROTATION, depth_scale, relative_depth_error, relative_depths, retreat, settle_tolerance,
+                            time_to_converge)
 from zoomvs.report import comparison_table, side_by_side, summary_lines
 from zoomvs.runlog import Run, RunLog
 
@@ -171,3 +172,25 @@ def test_on_the_lens_limit_the_qp_buys_visibility_with_retreat():
 def test_the_summary_line_of_a_run_that_never_settled():
     summary = summarize_like(_errors("panda-qp", np.full(10, 1.0)))
     assert "time to converge – (the pose did not stay within 0.201 mm / 1 mrad to the end)" in "\n".join(summary_lines(summary, None))
+
+
+def test_a_common_depth_scale_leaves_the_relative_depths_unchanged():
+    Z = np.array([[2.0, 2.04, 1.96, 2.0], [0.4, 0.41, 0.39, 0.4]])  # two steps of four points
+    assert np.allclose(relative_depths(1.0 / Z)[0], [1.0, 1.02, 0.98, 1.0])
+    assert depth_scale(1.0 / (1.05 * Z), 1.0 / Z) == pytest.approx([1.05, 1.05], rel=1e-15)
+    assert relative_depth_error(1.0 / (1.05 * Z[0]), 1.0 / Z[0]) == 0.0  # 1e-16 of round-off is no error
+    wrong = Z[0] * [1.0, 1.0, 1.0, 1.04]  # the last point 4 % too far: 1 % on the mean
+    assert relative_depth_error(1.0 / wrong, 1.0 / Z[0]) == pytest.approx(100 * (1.04 / 1.01 - 1.0))
+
+
+def test_the_summary_gives_the_depth_scale_and_says_it_is_unobservable_in_an_invariant_space():
+    run, summary = run_experiment("paper-sim2")
+    scale = (1.0 / run.log.eps_hat[-1]).mean() / (1.0 / run.log.eps_true[-1]).mean()
+    assert summary["final_depth_scale"] == pytest.approx(scale, rel=1e-12) and abs(scale - 1.0) > 0.05
+    assert summary["initial_relative_depth_error_max_pct"] == 0.0  # the start's estimates: a common scale of the truth
+    assert 0.0 < summary["final_relative_depth_error_max_pct"] < 1.0
+    assert summary["depth_scale_observable"] is False
+    line = next(line for line in summary_lines(summary, None) if line.startswith("depth estimate"))
+    assert line.endswith(f"common scale mean Ẑ / mean Z = {scale:.3f} (unobservable in this space)")
+    observable = {**summary, "depth_scale_observable": True}
+    assert "unobservable" not in "\n".join(summary_lines(observable, None))
