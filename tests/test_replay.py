@@ -1,8 +1,9 @@
-"""`zoomvs replay LOG --html FILE`: one standalone page, checked in a real headless Chromium.
+"""`zoomvs replay LOG --html FILE`: one standalone page, checked in a real headless Chromium: a run
+with its baseline (``compare-<controller>/log.npz`` beside its log) as a ghost, and a run alone.
 
 Chromium is driven over the DevTools protocol on a pipe (``--remote-debugging-pipe``: no port, no
-websocket library): the test opens the page from disk at two times, takes screenshots, and records every
-request the page makes.
+websocket library): the test opens the page from disk at two times, takes screenshots, reads the scene's
+transforms, and records every request the page makes.
 """
 
 from __future__ import annotations
@@ -27,10 +28,14 @@ from PIL import Image
 
 from zoomvs import files
 from zoomvs.cli import main
-from zoomvs.replay import frame_indices
+from zoomvs.replay import baseline_logs, frame_indices, record_runs, scene_commands
+from zoomvs.report import COLORS
 from zoomvs.runlog import load_run
 
 SHORT_PANDA = 'extends = "panda-qp"\ncompare = []\n[run]\nt_max = 6.0\n'
+#: the main job's experiment with its baseline (compare = ["pseudo-inverse"]), cut short: the QP turns
+#: the camera with every point in view, the pseudo-inverse law loses points from the image
+SHORT_LENS_LIMIT = 'extends = "panda-qp-lens-limit"\n[run]\nt_max = 6.0\n'
 WIDTH, HEIGHT = 1280, 800
 CHROMIUM = next((shutil.which(name) for name in ("chromium", "chromium-browser", "google-chrome") if shutil.which(name)), None)
 
@@ -149,18 +154,34 @@ class DevTools:
 
 @pytest.fixture(scope="module")
 def panda_log(tmp_path_factory) -> Path:
-    """A 6 s Panda QP run (the shipped panda-qp, cut short, no baseline)."""
+    """A 6 s Panda QP run (the shipped panda-qp-lens-limit, cut short) and, beside it, its pseudo-inverse
+    baseline."""
     folder = tmp_path_factory.mktemp("run")
-    experiment = folder / "short-panda.toml"
-    experiment.write_text(SHORT_PANDA)
+    experiment = folder / "short-lens-limit.toml"
+    experiment.write_text(SHORT_LENS_LIMIT)
     assert main(["run", str(experiment), "--no-figures", "--quiet", "--out", str(folder)]) == 0
-    return folder / "short-panda" / "log.npz"
+    return folder / "short-lens-limit" / "log.npz"
+
+
+@pytest.fixture(scope="module")
+def baseline_log(panda_log) -> Path:
+    """The baseline's log: a run log with no compare-* folder beside it."""
+    return panda_log.parent / "compare-pseudo-inverse" / "log.npz"
 
 
 @pytest.fixture(scope="module")
 def panda_replay(panda_log, tmp_path_factory) -> Path:
+    """The page of the QP run and its baseline."""
     html = tmp_path_factory.mktemp("replay") / "replay.html"
     assert main(["replay", str(panda_log), "--html", str(html)]) == 0
+    return html
+
+
+@pytest.fixture(scope="module")
+def single_replay(baseline_log, tmp_path_factory) -> Path:
+    """The page of a run alone."""
+    html = tmp_path_factory.mktemp("single") / "replay.html"
+    assert main(["replay", str(baseline_log), "--html", str(html)]) == 0
     return html
 
 
@@ -192,52 +213,165 @@ def _colour_count(image: np.ndarray, rgb: tuple[int, int, int], tolerance: int =
     return int(np.all(np.abs(image - np.array(rgb)) <= tolerance, axis=-1).sum())
 
 
-def test_replay_page_in_chromium(browser, panda_replay):
-    early = _open_at(browser, panda_replay, 0.0)
-    browser.evaluate('viewer.scene_tree.find(["zoomvs", "robot"]).object.visible = false; viewer.set_dirty(); true')
-    browser.frames(2)
-    no_robot = browser.screenshot()
-    panel = _rect(browser, 'document.getElementById("zoomvs-panel")')
-    controls = _rect(browser, "viewer.gui.domElement")
-    late = _open_at(browser, panda_replay, 5.5)
+def _rgb(colour: str) -> tuple[int, int, int]:
+    return tuple(int(colour[i:i + 2], 16) for i in (1, 3, 5))
 
-    area = np.ones((HEIGHT, WIDTH), dtype=bool)  # the 3D view: all but the image panel and the controls
-    for x0, y0, x1, y1 in (panel, controls):
-        area[max(y0, 0):y1, max(x0, 0):x1] = False
 
-    # (a) the robot is drawn: hiding it changes a clear part of the 3D view
-    robot = (np.abs(early - no_robot).sum(axis=-1) > 60) & area
-    assert robot.sum() > 0.01 * area.sum(), f"robot covers only {robot.sum()} px"
-    # (b) it moves: at 5.5 s a good part of the robot's pixels have changed
-    moved = (np.abs(early - late).sum(axis=-1) > 60) & robot
-    assert moved.sum() > 0.05 * robot.sum(), f"only {moved.sum()} of the robot's {robot.sum()} px changed"
-    # (c) the panel draws the 12 current points (green) and the desired ones (cyan rings), at both times
-    x0, y0, x1, y1 = panel
-    for image in (early, late):
-        crop = image[y0:y1, x0:x1]
-        assert _colour_count(crop, (0x33, 0xDD, 0x66)) > 12 * 15
-        assert _colour_count(crop, (0x33, 0xDD, 0xFF)) > 12 * 10
-    assert np.abs(early[y0:y1, x0:x1] - late[y0:y1, x0:x1]).sum(axis=-1).astype(bool).sum() > 500
-
-    # (d) nothing but the file itself and inline data: no network, no websocket, no script error
+def _no_network(browser: DevTools) -> None:
+    """Nothing but the file itself and inline data: no network, no websocket, no script error."""
     requested = [e["params"]["request"]["url"] for e in browser.events if e.get("method") == "Network.requestWillBeSent"]
     assert requested and all(url.split(":", 1)[0] in ("file", "data", "blob", "about") for url in requested), requested
     assert not [e for e in browser.events if e.get("method") == "Network.webSocketCreated"]
     assert not [e["params"] for e in browser.events if e.get("method") == "Runtime.exceptionThrown"]
 
 
+#: per run key: the world matrices of its robot links and its camera, and how many meshes its robot draws
+POSES = """(() => {
+  const out = {};
+  for (const run of RUNS.runs) {
+    const at = (path) => { const o = viewer.scene_tree.find(["zoomvs", run.key, ...path]).object; o.updateMatrixWorld(true); return Array.from(o.matrixWorld.elements); };
+    let meshes = 0;
+    viewer.scene_tree.find(["zoomvs", run.key, "robot"]).object.traverse((o) => { if (o.isMesh && o.geometry.attributes.position.count > 0) meshes++; });
+    out[run.key] = { links: Object.fromEntries(run.links.map((name) => [name, at(["robot", name])])), camera: at(["camera"]), meshes };
+  }
+  return out;
+})()"""
+
+
+def _hide(browser: DevTools, *paths: list[str]) -> np.ndarray:
+    """A screenshot with the scene nodes at ``paths`` hidden, then shown again."""
+    def show(shown: bool) -> None:
+        for path in paths:
+            browser.evaluate(f"viewer.scene_tree.find({json.dumps(path)}).object.visible = {json.dumps(shown)}; true")
+        browser.evaluate("viewer.set_dirty(); true")
+        browser.frames(2)
+
+    show(False)
+    image = browser.screenshot()
+    show(True)
+    return image
+
+
+def _view_area(browser: DevTools) -> np.ndarray:
+    """The 3D view's pixels: all but the legend, the camera panels and the controls."""
+    area = np.ones((HEIGHT, WIDTH), dtype=bool)
+    for element in ('document.getElementById("zoomvs-legend")', 'document.getElementById("zoomvs-panels")',
+                    "viewer.gui.domElement"):
+        x0, y0, x1, y1 = _rect(browser, element)
+        area[max(y0, 0):y1, max(x0, 0):x1] = False
+    return area
+
+
+def test_both_controllers_in_one_page(browser, panda_log, baseline_log, panda_replay):
+    """The QP run solid, its pseudo-inverse baseline as a ghost: both robots drawn, both move, each with
+    its camera panel under its outcome and duration; the legends; no meshcat grid or axes."""
+    summaries = {key: load_run(log)[2]["summary"] for key, log in (("qp", panda_log), ("pseudo-inverse", baseline_log))}
+    early = _open_at(browser, panda_replay, 2.0)
+    assert browser.evaluate("zoomvsReplay.runs") == ["qp", "pseudo-inverse"]
+    poses_early = browser.evaluate(POSES)
+    area = _view_area(browser)
+    # drawn: hiding the run's robot changes a clear part of the 3D view; the ghost's, with the run's hidden
+    # (where the two coincide, the ghost is behind)
+    robot = {key: ["zoomvs", key, "robot"] for key in ("qp", "pseudo-inverse")}
+    ghost_alone = _hide(browser, robot["qp"])
+    for key, shown, hidden in (("qp", early, ghost_alone), ("pseudo-inverse", ghost_alone, _hide(browser, *robot.values()))):
+        assert poses_early[key]["meshes"] >= 11, key
+        drawn = (np.abs(shown - hidden).sum(axis=-1) > 30) & area
+        assert drawn.sum() > 0.01 * area.sum(), f"{key}: its robot covers only {drawn.sum()} px"
+    panels = {key: _rect(browser, f'document.getElementById("zoomvs-panel-{key}")') for key in ("qp", "pseudo-inverse")}
+    texts = {key: browser.evaluate(f'document.getElementById("zoomvs-panel-{key}").innerText') for key in panels}
+    legend = browser.evaluate('document.getElementById("zoomvs-legend").innerText')
+    panel_legend = browser.evaluate('document.getElementById("zoomvs-panel-legend").innerText')
+    hidden_meshcat = browser.evaluate('["Grid", "Axes"].map((name) => viewer.scene_tree.find([name]).object.visible)')
+    floor = browser.evaluate('(() => { const box = new MeshCat.THREE.Box3().setFromObject(viewer.scene_tree.find(["zoomvs", "floor"]).object); return [box.min.y, box.max.y]; })()')
+    late = _open_at(browser, panda_replay, 5.5)
+    poses_late = browser.evaluate(POSES)
+
+    # both robots and cameras move: every run's hand and camera are elsewhere at 5.5 s than at 2 s
+    for key in ("qp", "pseudo-inverse"):
+        early_pose, late_pose = poses_early[key], poses_late[key]
+        for a, b in ((early_pose["camera"], late_pose["camera"]), (early_pose["links"]["panda_hand_0"], late_pose["links"]["panda_hand_0"])):
+            assert np.abs(np.subtract(a, b)).max() > 1e-3, key
+    # the two runs differ: the ghost is not the run drawn twice
+    assert np.abs(np.subtract(poses_early["qp"]["camera"], poses_early["pseudo-inverse"]["camera"])).max() > 1e-3
+
+    # each panel: its run's outcome and duration from the log's summary, its current points in its colour
+    for key, summary in summaries.items():
+        assert f"{summary['outcome']}, {summary['time_s']:.2f} s" in texts[key], texts[key]
+        x0, y0, x1, y1 = panels[key]
+        for image in (early, late):
+            assert _colour_count(image[y0:y1, x0:x1], _rgb(COLORS[key])) > 12 * 15, key
+        assert _colour_count(early[y0:y1, x0:x1], _rgb(COLORS["desired"])) > 12 * 10, key  # later, points cover them
+    # the legends say what each frustum, robot and colour is
+    for text in ("qp camera now", "pseudo-inverse camera now", "goal camera: the desired view", "robot: qp",
+                 "ghost robot: pseudo-inverse", "target point in the qp camera's image", "target point outside its image",
+                 "floor (z = 0.00 m)"):
+        assert text in legend, (text, legend)
+    for text in ("current point, in the image", "current point, outside the image", "desired point", "δ_min = 40 px margin"):
+        assert text in panel_legend, (text, panel_legend)
+    # meshcat's grid and axes are hidden; the floor grid lies flat at the robot's base (three.js y is up)
+    assert hidden_meshcat == [False, False]
+    assert floor == pytest.approx([0.0, 0.0], abs=1e-6)
+
+    # the toggle hides the ghost run; the targets can show what the baseline's camera sees
+    browser.evaluate('document.getElementById("zoomvs-show-pseudo-inverse").click(); true')
+    assert browser.evaluate('viewer.scene_tree.find(["zoomvs", "pseudo-inverse"]).object.visible') is False
+    browser.evaluate('document.getElementById("zoomvs-targets-pseudo-inverse").click(); true')
+    assert browser.evaluate('[viewer.scene_tree.find(["zoomvs", "pseudo-inverse"]).object.visible, '
+                            'viewer.scene_tree.find(["zoomvs", "pseudo-inverse", "points"]).object.visible, '
+                            'viewer.scene_tree.find(["zoomvs", "qp", "points"]).object.visible]') == [True, True, False]
+    _no_network(browser)
+
+
+def test_a_run_alone_in_chromium(browser, single_replay):
+    """A log with no compare-* folder beside it: one robot, one panel, as before."""
+    early = _open_at(browser, single_replay, 0.0)
+    assert browser.evaluate("zoomvsReplay.runs") == ["pseudo-inverse"]
+    no_robot = _hide(browser, ["zoomvs", "pseudo-inverse", "robot"])
+    area = _view_area(browser)
+    panel = _rect(browser, 'document.getElementById("zoomvs-panel-pseudo-inverse")')
+    legend = browser.evaluate('document.getElementById("zoomvs-legend").innerText')
+    late = _open_at(browser, single_replay, 5.5)
+
+    # (a) the robot is drawn: hiding it changes a clear part of the 3D view
+    robot = (np.abs(early - no_robot).sum(axis=-1) > 60) & area
+    assert robot.sum() > 0.005 * area.sum(), f"robot covers only {robot.sum()} px"
+    # (b) it moves: at 5.5 s a good part of the robot's pixels have changed
+    moved = (np.abs(early - late).sum(axis=-1) > 60) & robot
+    assert moved.sum() > 0.05 * robot.sum(), f"only {moved.sum()} of the robot's {robot.sum()} px changed"
+    # (c) the panel draws the 12 current points (the controller's colour) and the desired ones, at both times
+    x0, y0, x1, y1 = panel
+    for image in (early, late):
+        assert _colour_count(image[y0:y1, x0:x1], _rgb(COLORS["pseudo-inverse"])) > 12 * 15
+    assert _colour_count(early[y0:y1, x0:x1], _rgb(COLORS["desired"])) > 12 * 10
+    assert np.abs(early[y0:y1, x0:x1] - late[y0:y1, x0:x1]).sum(axis=-1).astype(bool).sum() > 500
+    assert "ghost" not in legend and "robot: pseudo-inverse" in legend
+    _no_network(browser)
+
+
 # --- the file -------------------------------------------------------------------------------------------
 
-def test_replay_is_one_small_self_contained_file(panda_replay, capsys):
+def test_replay_is_one_small_self_contained_file(panda_replay, single_replay, capsys):
     text = panda_replay.read_text(encoding="utf-8")
     assert panda_replay.stat().st_size < 15e6
+    # the ghost robot is drawn with the run's meshes: they are in the page once
+    assert panda_replay.stat().st_size < 1.2 * single_replay.stat().st_size
     assert sorted(p.name for p in panda_replay.parent.iterdir()) == ["replay.html"]  # no temporary left
-    # the only web address in the page is an XML namespace name, which is never fetched, and the viewer
-    # never opens its websocket
+    # the only web addresses in the page are XML namespace names, which are never fetched, and the
+    # viewer never opens its websocket
     urls = set(re.findall(r"https?://[^\s\"'<>)]+", text))
-    assert urls <= {"http://www.w3.org/1999/xhtml"}, urls
+    assert urls <= {"http://www.w3.org/1999/xhtml", "http://www.w3.org/2000/svg"}, urls
     assert "viewer.connect(" not in text
     assert not re.search(r"<(script|link|img|iframe)[^>]+(src|href)=", text)
+
+
+def test_baselines_are_the_compare_folders_beside_the_log(panda_log, baseline_log):
+    assert baseline_logs(panda_log) == [baseline_log]
+    assert baseline_logs(baseline_log) == []
+    recordings = record_runs([panda_log, baseline_log], 25.0)
+    assert [(r.key, r.ghost) for r in recordings] == [("qp", False), ("pseudo-inverse", True)]
+    meshes = [c for c in scene_commands(recordings) if c["type"] == "set_object" and c["object"]["object"]["type"] == "_meshfile_object"]
+    assert len(meshes) == len(recordings[0].links) and all(c["path"].startswith("/zoomvs/qp/robot/") for c in meshes)
 
 
 def test_frames_are_subsampled_to_the_requested_rate():

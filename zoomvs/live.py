@@ -108,9 +108,10 @@ class LiveView:
             p0 = sc.camera.project(points_in_frame(plant.X_WC, sc.points_W), plant.f)[:, :2]
             first = Recording(t=np.zeros(1), X_WC=plant.X_WC[None], f=np.array([plant.f]), p=p0[None],
                               p_star=sc.desired_image()[:, :2], camera=sc.camera, meta=meta, fps=self.fps,
-                              links=links, link_poses=poses)
+                              links=links, link_poses=poses, controller=sc.controller.name, key=sc.controller.name)
             self.links = links
-            for command in scene_commands(first):
+            self.key, self.colour = first.key, int(first.colour[1:], 16)
+            for command in scene_commands([first]):
                 self.vis.window.send(_Lowered(command))
             self.start = time.perf_counter()
             print(f"meshcat live view: {self.server.web_url} (served on 127.0.0.1 until the command ends)", flush=True)
@@ -126,21 +127,21 @@ class LiveView:
         import meshcat.geometry as mg
         from meshcat.commands import SetObject, SetProperty, SetTransform
 
-        from .replay import ORANGE, _path, frustum_scale, link_placements
+        from .replay import _path, frustum_scale, link_placements
 
-        sc, send = self.scenario, self.vis.window.send
-        send(SetTransform(plant.X_WC, _path("camera")))
-        send(SetTransform(np.diag([*frustum_scale(sc.f_goal, plant.f), 1.0]), _path("camera", "frustum")))
+        sc, send, key = self.scenario, self.vis.window.send, self.key
+        send(SetTransform(plant.X_WC, _path(key, "camera")))
+        send(SetTransform(np.diag([*frustum_scale(sc.f_goal, plant.f), 1.0]), _path(key, "camera", "frustum")))
         if self.links:
             for geometry, X in zip(self.links, link_placements(self.model, self.visual, plant.q[None])[0]):
-                send(SetTransform(X, _path("robot", geometry.name)))
+                send(SetTransform(X, _path(key, "robot", geometry.name)))
         for i, shown in enumerate(sc.camera.inside(p)):
-            send(SetProperty("visible", bool(shown), _path("points", i, "inside")))
-            send(SetProperty("visible", not shown, _path("points", i, "outside")))
+            send(SetProperty("visible", bool(shown), _path(key, "points", i, "inside")))
+            send(SetProperty("visible", not shown, _path(key, "points", i, "outside")))
         self.trail.append(plant.X_WC[:3, 3].copy())
         if len(self.trail) % max(1, int(self.fps)) == 0:
             trail = mg.PointsGeometry(np.array(self.trail).T.astype(np.float32))
-            send(SetObject(mg.Line(trail, mg.LineBasicMaterial(color=ORANGE)), path=_path("trail")))
+            send(SetObject(mg.Line(trail, mg.LineBasicMaterial(color=self.colour)), path=_path(key, "trail")))
         if self.speed > 0:
             ahead = k * sc.dt / self.speed - (time.perf_counter() - self.start)
             if ahead > 0:
@@ -171,9 +172,9 @@ def serve_replay(log_path: str, fps: float = 25.0) -> None:
     raise_on_sigterm()
     with MeshcatServer() as server:
         vis = meshcat.Visualizer(zmq_url=server.zmq_url)
-        for command in scene_commands(recording):
+        for command in scene_commands([recording]):
             vis.window.send(_Lowered(command))
-        vis.window.send(_Lowered(animation_command(recording)))
+        vis.window.send(_Lowered(animation_command([recording])))
         print(f"meshcat replay: {server.web_url} (served on 127.0.0.1; Ctrl-C to stop)", flush=True)
         try:
             while server.process.poll() is None:
