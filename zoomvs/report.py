@@ -32,9 +32,6 @@ def save_figure(fig: plt.Figure, path: Path) -> Path:
     return path
 
 
-_save = save_figure  # the sweep module's import until it switches to save_figure
-
-
 #: One colour per role in every figure, for the replay page to use too: the desired image, the start, a
 #: point outside the image, the limits (lens, margins, tolerances), and each controller: a run's
 #: trajectories, its current image points and its main curves are in its controller's colour.
