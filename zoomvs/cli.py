@@ -146,13 +146,15 @@ def _overrides(settings: list[tuple[str, str, Any]]) -> Settings:
 def cmd_list(args: argparse.Namespace) -> int:
     """The shipped experiments, groups and sweeps, read from their TOML files (no model is built)."""
     shipped = catalog.folder(catalog.EXPERIMENTS)
+    experiments, sweeps = catalog.names(catalog.EXPERIMENTS), catalog.names(catalog.EXPERIMENTS, "sweeps")
+    width = max(map(len, [*GROUPS, *experiments, *sweeps]))
     for group, text in GROUPS.items():
-        print(f"{group:28s} (group) {text}")
-    for name in catalog.names(catalog.EXPERIMENTS):
-        print(f"{name:28s} {catalog.read_experiment(shipped / f'{name}.toml').get('description', '')}")
-    for name in catalog.names(catalog.EXPERIMENTS, "sweeps"):
+        print(f"{group:{width}s}  (group) {text}")
+    for name in experiments:
+        print(f"{name:{width}s}  {catalog.read_experiment(shipped / f'{name}.toml').get('description', '')}")
+    for name in sweeps:
         variants, starts, bases = catalog.sweep_outline(shipped / "sweeps" / f"{name}.toml")
-        print(f"{name:28s} (sweep) {variants} variants × {starts} starts on {', '.join(bases)}")
+        print(f"{name:{width}s}  (sweep) {variants} variants × {starts} starts on {', '.join(bases)}")
     return 0
 
 
