@@ -285,3 +285,23 @@ def test_a_store_of_another_robot_description_is_refused(tmp_path):
     refused(["sweep", "s.toml", "--out", "out", "--workers", "1"], tmp_path,
             "out/s/results.jsonl was written with another version of r.toml; refusing to mix results")
     assert store.read_bytes() == before
+
+
+def test_replays_of_a_store_that_cannot_be_run_again_are_refused(finished, tmp_path):
+    from zoomvs.errors import ZoomvsError
+    from zoomvs.sweep import write_failure_replays
+
+    folder = shutil.copytree(finished, tmp_path / "f")
+    store = folder / "out" / "s" / "results.jsonl"
+    lines = store.read_text().splitlines()
+    header = json.loads(lines[0])
+    assert header["path"] == str(finished / "s.toml")  # the copy's header names the original's file
+    store.write_text("\n".join([json.dumps({**header, "path": str(folder / "s.toml")}), *lines[1:]]) + "\n")
+    (folder / "s.toml").unlink()
+    with pytest.raises(ZoomvsError, match=f"the sweep file that wrote it, {folder / 's.toml'}, is gone; its runs cannot be done again"):
+        write_failure_replays(folder / "out" / "s", 1)
+    del header["path"]  # as an older zoomvs wrote it
+    store.write_text("\n".join([json.dumps(header), *lines[1:]]) + "\n")
+    with pytest.raises(ZoomvsError, match="results.jsonl does not record its sweep file \\(written by an older zoomvs\\)"):
+        write_failure_replays(folder / "out" / "s", 1)
+    assert not (folder / "out" / "s" / "replays").exists()
