@@ -90,6 +90,7 @@ def plot_sweep(rows: list[dict[str, Any]], path: Path) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     from ..report import save_figure
 
@@ -115,6 +116,7 @@ def plot_sweep(rows: list[dict[str, Any]], path: Path) -> Path:
     axes[0, 1].set_ylabel("fraction of runs")
     axes[1, 0].set_xlabel("smallest δ over the run (px)")
     axes[1, 0].set_ylabel("runs")
+    axes[1, 0].yaxis.set_major_locator(MaxNLocator(integer=True))  # a count: no 0.5 ticks
     axes[0, 2].set_xlabel("retreat along the goal optical axis (mm)")
     axes[0, 2].set_ylabel("fraction of runs")
     times = [list(_finite(g, "time_to_converge_s")) or [np.nan] for g in groups.values()]
