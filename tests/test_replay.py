@@ -412,6 +412,19 @@ def test_bad_logs_give_one_line_and_no_file(panda_log, tmp_path, capsys):
     assert not list(tmp_path.glob(".*.tmp"))
 
 
+def test_a_bad_baseline_log_is_named(baseline_log, tmp_path, capsys):
+    """A compare-*/log.npz beside the log that is not a run log: one line naming it, no page."""
+    run = tmp_path / "run"
+    (run / "compare-qp").mkdir(parents=True)
+    (run / "log.npz").write_bytes(baseline_log.read_bytes())
+    (run / "compare-qp" / "log.npz").write_text("not a run log\n")
+    html = tmp_path / "page.html"
+    assert main(["replay", str(run / "log.npz"), "--html", str(html)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"zoomvs: error: {run / 'compare-qp' / 'log.npz'}: not a readable zoomvs run log (not an npz archive)"
+    assert not html.exists()
+
+
 def test_live_replay_serves_on_loopback_until_sigterm(panda_log):
     """``zoomvs replay LOG`` (no --html) serves the animated scene on 127.0.0.1 until stopped."""
     import signal

@@ -119,9 +119,10 @@ def write_replay(log_path: str | Path, html_path: str | Path, fps: float = DEFAU
     replay page atomically (no partial file on error)."""
     html_path = check_page_path(html_path)
     logs = [Path(log_path), *baseline_logs(log_path)]
-    for log in logs:
+    for k, log in enumerate(logs):
         if html_path.exists() and log.exists() and html_path.samefile(log):
-            raise ReplayError(f"--html {html_path}: that is the run log {log} itself, which the page would replace")
+            what = "the run log" if k == 0 else f"the baseline's log {log}"
+            raise ReplayError(f"--html {html_path}: that is {what} itself, which the page would replace")
     recordings = record_runs(logs, fps)
     html = replay_html(recordings)
     try:
