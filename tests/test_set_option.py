@@ -25,10 +25,18 @@ def test_set_changes_the_run_and_its_compared_controller(tmp_path, capsys):
     argv = ["run", "paper-sim2-zoom-out", "--no-figures", "--out", str(tmp_path), "--set", "run.t_max=60",
             "--set", "run.t_max=0.5", "--set", "features.space=moment"]  # a later --set wins
     assert main(argv) == 0
-    assert "time limit 0.5 s reached" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "time limit 0.5 s reached" in out
+    assert 'keys set      --set run.t_max=0.5 --set features.space="moment" (over the experiment file\'s)' in out
     for log in (tmp_path / "paper-sim2-zoom-out" / "log.npz", tmp_path / "paper-sim2-zoom-out" / "compare-qp" / "log.npz"):
         run, _, meta = load_run(log)
         assert len(run.t) == 51 and meta["summary"]["outcome"] == "timeout", log
+
+
+def test_the_report_names_the_keys_set(tmp_path):
+    assert main(["run", "paper-sim2", "--quiet", "--out", str(tmp_path), "--set", "run.t_max=0.2"]) == 0
+    report = (tmp_path / "paper-sim2" / "report.md").read_text()
+    assert "Keys set on the command line, over the experiment file's: `--set run.t_max=0.2`" in report
 
 
 def test_set_applies_to_every_run_of_a_group(tmp_path, capsys):

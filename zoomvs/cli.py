@@ -6,6 +6,7 @@ Every error that bad input can cause is printed as one line ``zoomvs: error: …
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import sys
@@ -56,15 +57,24 @@ def _run_one(name: str, out_dir: Path, figures: bool, quiet: bool, view: float |
         page = write_replay(out_dir / "log.npz", replay)
         if not quiet:
             print(f"replay        {page.path} ({page.size / 1e6:.1f} MB): open it in a browser; add #t=SECONDS to start paused there")
+    set_keys = set_text(overrides)
     if figures:
-        write_run_report(run, summary, experiment.paper, out_dir, comparisons=comparisons)
+        write_run_report(run, summary, experiment.paper, out_dir, comparisons=comparisons, set_keys=set_keys)
     if not quiet:
         print("\n".join(summary_lines(summary, experiment.paper)))
+        if set_keys:
+            print(f"keys set      {set_keys} (over the experiment file's)")
         if comparisons:
             print("\n" + side_by_side([summary] + [s for s, _ in comparisons]))
         print(f"wrote         {out_dir / 'log.npz'}" + (f", {out_dir / 'report.md'}, {out_dir / 'figures'}/" if figures else ""))
         print()
     return summary, experiment.paper
+
+
+def set_text(overrides: Settings | None) -> str:
+    """The keys set from the command line, as the options that set them (``--set run.t_max=5 …``)."""
+    return " ".join(f"--set {section}.{key}={json.dumps(value)}" for section, values in (overrides or {}).items()
+                    for key, value in values.items())
 
 
 def _make_folder(path: Path) -> None:

@@ -453,12 +453,16 @@ def write_figures(run: Run, fig_dir: Path) -> dict[str, Path]:
 
 
 def write_run_report(run: Run, summary: dict[str, Any], paper: dict[str, Any] | None, out_dir: Path,
-                     log_name: str = "log.npz", comparisons: list[tuple[dict[str, Any], str]] = ()) -> Path:
+                     log_name: str = "log.npz", comparisons: list[tuple[dict[str, Any], str]] = (),
+                     set_keys: str = "") -> Path:
     """Figures in ``out_dir/figures`` and ``out_dir/report.md``. ``comparisons`` are (summary, folder
-    relative to out_dir) of the same experiment run with other controllers, shown side by side."""
+    relative to out_dir) of the same experiment run with other controllers, shown side by side;
+    ``set_keys`` the keys set from the command line (``--set …``), if any."""
     figures = write_figures(run, out_dir / "figures")
     sc = run.scenario
-    md = [f"# {sc.name}", "", sc.description, "", "## Summary", "", "```", *summary_lines(summary, paper), "```", "",
+    md = [f"# {sc.name}", "", sc.description, "",
+          *([f"Keys set on the command line, over the experiment file's: `{set_keys}`", ""] if set_keys else []),
+          "## Summary", "", "```", *summary_lines(summary, paper), "```", "",
           f"Outcome `{summary['outcome']}`: {OUTCOMES[summary['outcome']]}.", "",
           "Success is judged on the true camera pose: ‖s − s*‖ below its tolerance **and** the pose error within "
           f"{sc.tolerances.translation * 1e3:g} mm / {sc.tolerances.rotation:g} rad.", "",
