@@ -83,50 +83,72 @@ def start_table(sweep: Sweep, rows: Iterable[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+#: log-axis floor of the final error (mm): smaller errors are drawn on the axis
+ERROR_FLOOR_MM = 1e-9
+
+
+def _strip(ax, values_by_variant: list[tuple[np.ndarray, np.ndarray]], colors: dict[bool, str]) -> None:
+    """One row per variant: its runs' values as dots (spread over the row, success and failure apart)."""
+    for row, (values, success) in enumerate(values_by_variant):
+        spread = np.linspace(-0.25, 0.25, len(values)) if len(values) > 1 else np.zeros(len(values))
+        for ok in (True, False):
+            ax.scatter(values[success == ok], row + spread[success == ok], s=9, color=colors[ok], alpha=0.7,
+                       linewidths=0)
+
+
 def plot_sweep(rows: list[dict[str, Any]], path: Path) -> Path:
-    """Success rate (with its 95 % interval), final error CDF, retreat CDF, smallest δ and time to converge
-    (of the runs that settled) per variant."""
+    """One row per variant, shared across the panels: success rate with its 95 % Wilson interval, and
+    each run as a dot (blue a success, red a failure) of its final translation error (log axis),
+    retreat and smallest δ, and the time to converge of the runs that settled."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.ticker import MaxNLocator
+    from matplotlib.lines import Line2D
 
-    from ..report import save_figure
+    from ..report import COLORS, save_figure
 
-    variants = sorted({r["variant"] for r in rows})
-    groups = {v: [r for r in rows if r["variant"] == v] for v in variants}
-    fig, axes = plt.subplots(2, 3, figsize=(17, 8))
-    rates = [sum(r["success"] for r in g) / len(g) for g in groups.values()]
-    bounds = np.array([wilson(sum(r["success"] for r in g), len(g)) for g in groups.values()])
-    axes[0, 0].barh(range(len(variants)), rates, xerr=np.abs(bounds.T - rates), color="tab:blue")
-    axes[0, 0].set_yticks(range(len(variants)), variants, fontsize=7)
-    axes[0, 0].set_xlabel("success rate (95 % Wilson interval)")
-    colors = plt.cm.tab20(np.linspace(0.0, 1.0, len(variants)))  # one colour per variant in every panel
-    for color, (v, g) in zip(colors, groups.items()):
-        err = np.sort(_finite(g, "err_translation_mm"))
-        if len(err):
-            axes[0, 1].step(err, np.arange(1, len(err) + 1) / len(g), where="post", color=color, label=v)
-        axes[1, 0].hist(_finite(g, "min_delta_px"), bins=20, histtype="step", color=color)
-        back = np.sort(_finite(g, "retreat_mm"))
-        if len(back):
-            axes[0, 2].step(back, np.arange(1, len(back) + 1) / len(g), where="post", color=color)
-    axes[0, 1].set_xscale("log")
-    axes[0, 1].set_xlabel("final translation error, largest axis (mm)")
-    axes[0, 1].set_ylabel("fraction of runs")
-    axes[1, 0].set_xlabel("smallest δ over the run (px)")
-    axes[1, 0].set_ylabel("runs")
-    axes[1, 0].yaxis.set_major_locator(MaxNLocator(integer=True))  # a count: no 0.5 ticks
-    axes[0, 2].set_xlabel("retreat along the goal optical axis (mm)")
-    axes[0, 2].set_ylabel("fraction of runs")
-    times = [list(_finite(g, "time_to_converge_s")) or [np.nan] for g in groups.values()]
-    axes[1, 1].boxplot(times, orientation="horizontal")
-    axes[1, 1].set_yticks(range(1, len(variants) + 1), variants, fontsize=7)
-    axes[1, 1].set_xlabel("time to converge of the runs that settled (s; pose within 1 mm per 2 m of depth, 1 mrad)")
-    axes[1, 2].axis("off")
-    axes[1, 2].legend(*axes[0, 1].get_legend_handles_labels(), loc="center", fontsize=7, frameon=False,
-                      title="variant (the curves, the histogram)")
-    fig.tight_layout()
+    variants = sorted({r["variant"] for r in rows}, reverse=True)  # the first variant on top
+    groups = [[r for r in rows if r["variant"] == v] for v in variants]
+    colors = {True: COLORS["qp"], False: COLORS["outside"]}
+
+    def column(group: list[dict[str, Any]], key: str, floor: float = -np.inf) -> tuple[np.ndarray, np.ndarray]:
+        kept = [r for r in group if r.get(key) is not None and np.isfinite(r[key])]
+        return (np.maximum(np.array([r[key] for r in kept], dtype=float), floor),
+                np.array([bool(r["success"]) for r in kept], dtype=bool))
+
+    height = 1.2 + 0.32 * len(variants)
+    fig, axes = plt.subplots(1, 5, figsize=(19, height), sharey=True, gridspec_kw={"width_ratios": [1, 1.3, 1, 1, 1]})
+    rates = np.array([sum(r["success"] for r in g) / len(g) for g in groups])
+    bounds = np.array([wilson(sum(r["success"] for r in g), len(g)) for g in groups])
+    ax = axes[0]
+    ax.barh(range(len(variants)), rates, xerr=np.abs(bounds.T - rates), color=COLORS["qp"], alpha=0.8,
+            error_kw={"ecolor": "black", "capsize": 2})
+    for row, g in enumerate(groups):
+        ax.text(1.03, row, f"{sum(r['success'] for r in g)} of {len(g)}", va="center", fontsize=7)
+    ax.set_xlim(0, 1.25)
+    ax.set_xticks([0, 0.5, 1])
+    ax.set_yticks(range(len(variants)), variants, fontsize=7)
+    ax.set_xlabel("success rate (95 % Wilson interval)")
+    panels = ((axes[1], "err_translation_mm", ERROR_FLOOR_MM,
+               f"final translation error, largest axis (mm; < {ERROR_FLOOR_MM:g} on the axis)"),
+              (axes[2], "retreat_mm", -np.inf, "retreat along the goal optical axis (mm)"),
+              (axes[3], "min_delta_px", -np.inf, "smallest δ over the run (px; < 0: a point outside)"),
+              (axes[4], "time_to_converge_s", -np.inf, "time to converge, runs that settled (s)"))
+    for ax, key, floor, label in panels:
+        _strip(ax, [column(g, key, floor) for g in groups], colors)
+        ax.set_xlabel(label, fontsize=8)
+        ax.grid(True, axis="x", alpha=0.3)
+    axes[1].set_xscale("log")
+    axes[3].axvline(0.0, color=COLORS["outside"], lw=0.8)
+    for ax in axes:
+        ax.set_ylim(-0.6, len(variants) - 0.4)
+    handles = [Line2D([], [], ls="", marker="o", color=colors[ok], label=text)
+               for ok, text in ((True, "a run that succeeded"), (False, "a run that failed"))]
+    fig.legend(handles=handles, loc="upper right", ncol=2, fontsize=8, frameon=False)
+    fig.suptitle(f"{len(rows)} runs, {len(variants)} variants: one row per variant, one dot per run", fontsize=10,
+                 x=0.01, ha="left")
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.3 / height))
     return save_figure(fig, path)
 
 
