@@ -346,7 +346,9 @@ def test_failed_runs_get_replay_pages_of_the_same_runs(tmp_path):
     names = ["controller=pseudo-inverse,start=0", "controller=pseudo-inverse,start=1", "controller=qp,start=0"]
     assert pages == [out / "replays" / f"{name}.html" for name in names]
     for page, row in zip(pages, rows):
-        assert page.read_text().startswith("<!DOCTYPE html>") and page.stat().st_size > 10_000
+        text = page.read_text()
+        assert text.startswith("<!DOCTYPE html>") and page.stat().st_size > 10_000
+        assert f"<title>zoomvs replay: sweep o · {row['variant']} · start {row['start']} · timeout</title>" in text
         _, _, meta = load_run(page.with_suffix(".npz"))  # the log of the run done again: the stored row's run
         assert meta["summary"]["outcome"] == row["outcome"] and meta["summary"]["time_s"] == row["time_s"]
         assert meta["summary"]["final"]["rotation_rad"] == row["err_rotation_rad"]

@@ -114,9 +114,11 @@ class Recording:
         return COLORS.get(self.controller, COLORS["start"])
 
 
-def write_replay(log_path: str | Path, html_path: str | Path, fps: float = DEFAULT_FPS) -> ReplayFile:
+def write_replay(log_path: str | Path, html_path: str | Path, fps: float = DEFAULT_FPS,
+                 heading: str | None = None) -> ReplayFile:
     """Read a run log and the baselines' logs beside it (:func:`baseline_logs`) and write their standalone
-    replay page atomically (no partial file on error)."""
+    replay page atomically (no partial file on error); ``heading`` replaces the page's own (the
+    experiment and its controllers), e.g. to name a sweep's variant and start."""
     html_path = check_page_path(html_path)
     logs = [Path(log_path), *baseline_logs(log_path)]
     for k, log in enumerate(logs):
@@ -124,7 +126,7 @@ def write_replay(log_path: str | Path, html_path: str | Path, fps: float = DEFAU
             what = "the run log" if k == 0 else f"the baseline's log {log}"
             raise ReplayError(f"--html {html_path}: that is {what} itself, which the page would replace")
     recordings = record_runs(logs, fps)
-    html = replay_html(recordings)
+    html = replay_html(recordings, heading)
     try:
         with atomic_write(html_path, "w") as handle:
             handle.write(html)
@@ -201,12 +203,14 @@ def frame_indices(t: np.ndarray, fps: float) -> np.ndarray:
 
 # --- the page -------------------------------------------------------------------------------------------
 
-def replay_html(recordings: list[Recording]) -> str:
-    """The whole page: the template with the viewer bundle and the compressed scene and panel data."""
+def replay_html(recordings: list[Recording], heading: str | None = None) -> str:
+    """The whole page: the template with the viewer bundle and the compressed scene and panel data, headed
+    ``heading`` (by default the experiment and its controllers)."""
     template = resources.files("zoomvs").joinpath("replay_page.html").read_text(encoding="utf-8")
-    run = recordings[0]
-    summary = run.meta.get("summary", {})
-    heading = " · ".join(([str(summary["name"])] if "name" in summary else []) + [" vs ".join(r.key for r in recordings)])
+    if heading is None:
+        summary = recordings[0].meta.get("summary", {})
+        heading = " · ".join(([str(summary["name"])] if "name" in summary else [])
+                             + [" vs ".join(r.key for r in recordings)])
     fields = {
         "TITLE": _html_text(f"zoomvs replay: {heading}"),
         "HEADING": _html_text(heading),

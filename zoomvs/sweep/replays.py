@@ -19,6 +19,12 @@ def run_id(row: dict[str, Any]) -> str:
     return f"{row['variant']},start={row['start']}".replace("/", "_")
 
 
+def replay_heading(sweep_dir: Path, row: dict[str, Any]) -> str:
+    """A failed run's page heading: the sweep, the variant, the start (with its name) and the outcome."""
+    start = f"start {row['start']}" + (f" ({row['start_name']})" if row.get("start_name") else "")
+    return f"sweep {Path(sweep_dir).name} · {row['variant']} · {start} · {row['outcome']}"
+
+
 def write_failure_replays(sweep_dir: Path, count: int) -> list[Path]:
     """For up to ``count`` failed runs of the finished sweep in ``sweep_dir`` (in the order of its store: by
     variant, then start; one per distinct run, none that failed before running), the run done again with its
@@ -35,7 +41,7 @@ def write_failure_replays(sweep_dir: Path, count: int) -> list[Path]:
         log = sweep_dir / REPLAYS / f"{run_id(row)}.npz"
         log.parent.mkdir(exist_ok=True)
         run_task(*task_of(sweep, variants[row["variant"]], row["start"]), log=log)
-        pages.append(write_replay(log, log.with_suffix(".html")).path)
+        pages.append(write_replay(log, log.with_suffix(".html"), heading=replay_heading(sweep_dir, row)).path)
     return pages
 
 
