@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ..camera import feature_jacobian, first_order_model, pixel_jacobians
+from ..camera import feature_jacobian, first_order_model
 
 
 class FeatureSpace(ABC):
@@ -87,15 +87,6 @@ class Linearization:
     s_f: np.ndarray  #: ∂s/∂f = D d / f (m,)
     p: np.ndarray  #: the pixel points (n, 3)
     K: np.ndarray  #: the intrinsics K(f) they are read with
-
-    @property
-    def T(self) -> np.ndarray:
-        """(2n, 3): rows 2i, 2i+1 are K L_t(m_i) at unit inverse depth, [−A | d_i]."""
-        return self.J_1[:, :3]
-
-    def pixel_jacobian(self, eps: np.ndarray) -> np.ndarray:
-        """Stacked pixel Jacobians J_i = K L(m_i, ε_i) (2n×6): ṗ = J_p v_c (+ zoom)."""
-        return pixel_jacobians(self.p, self.K, eps)
 
     def jacobian(self, eps: np.ndarray) -> np.ndarray:
         """Ĵ(ε) = D J_p(ε) (m×6), twist order (v, ω)."""
