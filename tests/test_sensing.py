@@ -5,14 +5,13 @@ reproducible, logged with the true image and judged on their steady state; bad i
 import numpy as np
 import pytest
 
-from zoomvs.camera import ZoomCamera
 from zoomvs.cli import main
 from zoomvs.config import load_experiment
 from zoomvs.errors import GeometryError
 from zoomvs.geometry import integrate_body_twist
 from zoomvs.plant import FreeCameraPlant
 from zoomvs.sensing import Sensing
-from zoomvs.simulation import plain_image, simulate, true_image
+from zoomvs.simulation import simulate, true_image
 
 
 def _run(name, **overrides):
@@ -30,23 +29,8 @@ def test_measured_pixels_have_the_configured_noise_and_are_reproducible():
     assert Sensing().sensor(0.01).measure(p) is p
 
 
-def test_the_compiled_true_image_is_the_cameras():
-    """true_image's kernel against the camera's own projection and border distance, on random poses
-    (points in and out of the image, a skewed camera among them); a point behind the camera raises the
-    camera's error."""
-    sc, rng = load_experiment("paper-sim2").scenario, np.random.default_rng(3)
-    cameras = [sc.camera, ZoomCamera(ku=15000.0, u0=300.0, theta=np.deg2rad(80.0), width=640.0, height=480.0)]
-    outside = 0
-    for i in range(400):
-        sc.camera = cameras[i % 2]
-        X = integrate_body_twist(sc.X_start, rng.normal(size=6) * (0.02, 0.02, 0.2, 0.05, 0.05, 0.5), 1.0)
-        plant = FreeCameraPlant(X, rng.uniform(0.005, 0.05))
-        fast, plain = true_image(sc, plant), plain_image(sc, plant)
-        assert np.abs(fast[0] - plain[0]).max() <= 1e-12 * np.abs(plain[0]).max()
-        assert np.abs(fast[1] - plain[1]).max() <= 1e-12 * np.abs(plain[1]).max()
-        assert abs(fast[2] - plain[2]) <= 1e-12 * np.abs(plain[0]).max()
-        outside += plain[2] < 0
-    assert 50 < outside < 350
+def test_a_point_behind_the_camera_is_the_cameras_error():
+    sc = load_experiment("paper-sim2").scenario
     plant = FreeCameraPlant(integrate_body_twist(sc.X_start, np.array([0.0, 0.0, 0.0, np.pi, 0.0, 0.0]), 1.0), 0.01)
     with pytest.raises(GeometryError, match="behind the camera"):
         true_image(sc, plant)

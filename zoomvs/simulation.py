@@ -240,39 +240,10 @@ def step_input(sc: Scenario, plant: Plant, obs: Observation, s_tilde: np.ndarray
 def true_image(sc: Scenario, plant: Plant) -> tuple[np.ndarray, np.ndarray, float]:
     """The target as the true camera sees it from the plant: (p, ε, δ), the homogeneous pixels
     p = K(f) P_C / Z (n×3), the inverse depths ε = 1/Z and the border distance δ (negative when a point
-    is outside the image): :func:`plain_image` with the projection compiled (:func:`image_kernel`);
-    raises the camera's GeometryError if a point is behind the camera."""
-    camera, P_C = sc.camera, points_in_frame(plant.X_WC, sc.points_W)
-    p, eps, ahead, delta = image_kernel(P_C, camera.intrinsics(plant.f), camera.width, camera.height)
-    return (p, eps, delta) if ahead else plain_image(sc, plant)
-
-
-def plain_image(sc: Scenario, plant: Plant) -> tuple[np.ndarray, np.ndarray, float]:
-    """:func:`true_image` from the camera's own functions."""
+    is outside the image); raises the camera's GeometryError if a point is behind the camera."""
     P_C = points_in_frame(plant.X_WC, sc.points_W)
     p = sc.camera.project(P_C, plant.f)
     return p, 1.0 / P_C[:, 2], sc.camera.border_distance(p)
-
-
-BEHIND = 1e-9  #: m: a point with Z at most this is behind the camera (ZoomCamera.project raises)
-
-
-@njit(cache=True)
-def image_kernel(P_C: np.ndarray, K: np.ndarray, width: float, height: float) -> tuple[np.ndarray, np.ndarray, bool, float]:
-    """(p, ε, ahead, δ) of the points P_C (n×3, camera frame) seen with K: p = K P_C / Z, ε = 1/Z,
-    ahead = every Z > :data:`BEHIND` and δ = min_i min(u_i, v_i, W − u_i, H − v_i)."""
-    n = P_C.shape[0]
-    p, eps = np.empty((n, 3)), np.empty(n)
-    ahead, delta = True, np.inf
-    for i in range(n):
-        Z = P_C[i, 2]
-        x, y = P_C[i, 0] / Z, P_C[i, 1] / Z
-        u, v = x * K[0, 0] + y * K[0, 1] + K[0, 2], x * K[1, 0] + y * K[1, 1] + K[1, 2]
-        p[i, 0], p[i, 1], p[i, 2] = u, v, x * K[2, 0] + y * K[2, 1] + K[2, 2]
-        eps[i] = 1.0 / Z
-        ahead = ahead and Z > BEHIND
-        delta = min(delta, u, v, width - u, height - v)
-    return p, eps, ahead, delta
 
 
 def simulate(sc: Scenario, on_step: Callable[[int, Plant, np.ndarray], None] | None = None) -> Run:
