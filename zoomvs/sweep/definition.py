@@ -22,7 +22,7 @@ import numpy as np
 
 from .. import catalog
 from ..errors import ConfigError, ZoomvsError
-from ..schema import REQUIRED, integer, number, string, string_list, validate, validate_table, vector
+from ..schema import REQUIRED, check_settings, integer, number, string, string_list, validate, validate_table, vector
 
 #: factor name -> value -> experiment overrides (section -> key -> value)
 FACTORS: dict[str, dict[Any, dict[str, dict[str, Any]]]] = {
@@ -195,20 +195,16 @@ def load_sweep(path: str | Path, count: int | None = None,
 
 
 def _checked_overrides(overrides: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """``--set`` keys for every run of a sweep, each checked as the experiment file's (None removes a key);
-    a section that a sweep cannot set for every run (the scene, the goal, the start) is refused."""
+    """``--set`` keys for every run of a sweep, each checked as the experiment file's
+    (:func:`~zoomvs.schema.check_settings`); a section that a sweep cannot set for every run (the scene, the
+    goal, the start) is refused."""
     from ..config import SCHEMA as EXPERIMENT_SCHEMA
 
     for section, values in overrides.items():
         if section not in sections():
             raise ConfigError(f"--set {section}.{next(iter(values), 'KEY')}: a sweep cannot set [{section}] for every run; "
                               f"allowed sections: {', '.join(sections())}")
-        for key, value in values.items():
-            if key not in EXPERIMENT_SCHEMA[section]:
-                raise ConfigError(f"--set {section}.{key}: unknown key; allowed in [{section}]: "
-                                  f"{', '.join(EXPERIMENT_SCHEMA[section])}")
-            if value is not None:
-                EXPERIMENT_SCHEMA[section][key][0](value, f"--set {section}.{key}")
+    check_settings(overrides, EXPERIMENT_SCHEMA, "--set")
     return {section: dict(values) for section, values in overrides.items() if values}
 
 
