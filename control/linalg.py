@@ -16,6 +16,17 @@ ROUNDING = RANK_TOLERANCE / MARGIN  #: entries below this fraction of their scal
 
 
 @njit(cache=True)
+def product(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
+    """out[:, :q] = A B in place (A m × r, B r × q; columns of ``out`` beyond q are left as they are)."""
+    for i in range(A.shape[0]):
+        for j in range(B.shape[1]):
+            t = 0.0
+            for k in range(A.shape[1]):
+                t += A[i, k] * B[k, j]
+            out[i, j] = t
+
+
+@njit(cache=True)
 def householder(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """M (rows × r, rows ≥ r) = Q R by Householder reflections, Q = H_0 ⋯ H_{r−1}, H_j = I − 2 v_j v_jᵀ/‖v_j‖²:
     (V, R) with v_j the column j of V (zero above row j) and R upper triangular (R_jj = 0 and H_j = I

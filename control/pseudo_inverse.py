@@ -23,7 +23,7 @@ from scipy.linalg import lapack
 
 from .base import Command, StepInput
 from .gain import as_gain
-from .linalg import MARGIN, RANK_TOLERANCE, householder, ratio_bound, reflect
+from .linalg import MARGIN, RANK_TOLERANCE, householder, product, ratio_bound, reflect
 
 
 def least_squares(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -46,13 +46,9 @@ def _full_rank_law(J_s: np.ndarray, J_cam: np.ndarray, s: np.ndarray, s_f: np.nd
     (:func:`.linalg.householder`, Qᵀ = H_{n−1} ⋯ H_0); (·, False) where m < n or the bound does not certify."""
     m, n = J_s.shape[0], J_cam.shape[1]
     A = np.empty((m, n))
+    product(J_s, J_cam, A)
     y = np.empty(m)
     for i in range(m):
-        for j in range(n):
-            t = 0.0
-            for k in range(J_s.shape[1]):
-                t += J_s[i, k] * J_cam[k, j]
-            A[i, j] = t
         y[i] = gain * s[i] + s_f[i] * f_rate
     qdot = np.zeros(n)
     if m < n:

@@ -48,7 +48,7 @@ from ..errors import ConfigError
 from .base import Command, StepInput
 from .constraints import JointLimits, LensLimits, VisibilityBarrier
 from .layout import Layout
-from .linalg import MARGIN, RANK_TOLERANCE, ROUNDING, householder, last_column, ratio_bound
+from .linalg import MARGIN, RANK_TOLERANCE, ROUNDING, householder, last_column, product, ratio_bound
 from .solver import QPError, QPProblem, solve
 from .tasks import FeatureTask
 
@@ -104,13 +104,12 @@ def _decoupled_stage(J: np.ndarray, Js: np.ndarray, s_f: np.ndarray, f: float, H
     for i in range(len(s_f)):
         zoom2 += f * f * s_f[i] * s_f[i]
     if zoom2 != 0.0:  # against ‖Ĵ J_cam‖_F² (s_f = 0, the invariant spaces: nothing to compare)
+        A = np.empty((Js.shape[0], nv))
+        product(Js, J, A)
         B2 = 0.0
         for i in range(Js.shape[0]):
             for j in range(nv):
-                t = 0.0
-                for k in range(6):
-                    t += Js[i, k] * J[k, j]
-                B2 += t * t
+                B2 += A[i, j] * A[i, j]
         if not 6.0 * zoom2 <= ROUNDING ** 2 * B2:
             return False
     Vc, Rc = householder(J.T)

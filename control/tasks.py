@@ -14,6 +14,7 @@ from ..errors import ConfigError
 from .base import StepInput
 from .gain import as_gain
 from .layout import Layout
+from .linalg import product
 
 _SINGULARITY_DAMPING = 1e-9  #: ε added to the diagonal of J_cam J_camᵀ
 
@@ -52,12 +53,8 @@ def _normal_equations(H: np.ndarray, c: np.ndarray, J_s: np.ndarray, J_cam: np.n
     m, nv = J_s.shape[0], J_cam.shape[1]
     nz = nv + 1
     A = np.empty((m, nz))
+    product(J_s, J_cam, A)
     for i in range(m):
-        for j in range(nv):
-            t = 0.0
-            for k in range(J_s.shape[1]):
-                t += J_s[i, k] * J_cam[k, j]
-            A[i, j] = t
         A[i, nv] = s_f[i] * f
     for j in range(nz):
         for k in range(j, nz):
