@@ -57,6 +57,7 @@ class ServoState:
     observation: Observation
     eps_hat: np.ndarray  #: ε̂ of every point, as the controller used it
     command: Command
+    twist: np.ndarray  #: the commanded camera twist J_cam q̇ (camera frame)
 
 
 def step_input(obs: Observation, s_tilde: np.ndarray, eps_hat: np.ndarray, J_cam: np.ndarray, q: np.ndarray | None,
@@ -163,7 +164,7 @@ class Servo:
         self._unseen = inp.delta == UNSEEN
         self.perception.advance(k, obs, inp.J_p, twist, cmd.f_rate / obs.f)
         self._record(k, twist, cmd.f_rate)
-        self.state = ServoState(k, s_tilde, inp, obs, eps_hat, cmd)
+        self.state = ServoState(k, s_tilde, inp, obs, eps_hat, cmd, twist)
         self.k = k + 1
         return cmd
 

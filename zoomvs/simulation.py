@@ -303,7 +303,7 @@ def simulate(sc: Scenario, on_step: Callable[[int, Plant, np.ndarray], None] | N
             inp = state.input
             descent = inp.J_s.T.dot(inp.s_tilde)  # Ĵᵀ s̃ of the task
             gradient = math.sqrt(descent.dot(descent))
-            log.record(k, f_rate=cmd.f_rate, s_tilde=state.s_tilde, eps_hat=state.eps_hat, twist=J_cam.dot(cmd.qdot),
+            log.record(k, f_rate=cmd.f_rate, s_tilde=state.s_tilde, eps_hat=state.eps_hat, twist=state.twist,
                        gradient=gradient, qdot=cmd.qdot, v=cmd.qdot, slack=cmd.slack, solve_time=cmd.solve_time,
                        active_rows=cmd.active_rows, limits_active=cmd.limits_active,
                        solver_failures=cmd.solver_failures, zoom_limited=cmd.zoom_limited)
