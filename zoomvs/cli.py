@@ -8,13 +8,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import sys
 from pathlib import Path
 from typing import Any
 
 from . import catalog
 from .errors import ZoomvsError
+from .signals import raise_on_sigterm
 
 Settings = dict[str, dict[str, Any]]  #: experiment keys set from the command line: section -> key -> value
 GROUPS = {"paper": "the paper's simulations 1–3 in every feature space, and the f0 = 20 mm stress start"}
@@ -315,7 +315,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    signal.signal(signal.SIGTERM, _exit_on_sigterm)  # SIGTERM exits 143 through the cleanup of open files and servers
+    raise_on_sigterm()  # SIGTERM exits 143 through the cleanup of open files and servers
     try:
         return args.func(args)
     except ZoomvsError as exc:
@@ -332,12 +332,6 @@ def main(argv: list[str] | None = None) -> int:
         if isinstance(cause, SystemExit):
             raise cause from None
         raise
-
-
-def _exit_on_sigterm(signum: int, frame) -> None:
-    """SIGTERM as SystemExit(128 + 15), so that context managers (files, servers) clean up; here, not in
-    zoomvs.live, whose import (numpy, pinocchio) would cost zoomvs list most of its time."""
-    raise SystemExit(128 + signum)
 
 
 def _interrupted() -> int:

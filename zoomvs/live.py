@@ -19,6 +19,7 @@ import numpy as np
 
 from .errors import ConfigError, ZoomvsError
 from .geometry import points_in_frame
+from .signals import raise_on_sigterm
 
 
 class ViewerError(ZoomvsError):
@@ -67,14 +68,6 @@ def check_speed(speed: float) -> float:
     if not 0 <= speed < float("inf"):  # also refuses NaN
         raise ConfigError(f"--speed must be a finite number ≥ 0 (× real time; 0: as fast as possible), got {speed:g}")
     return speed
-
-
-def raise_on_sigterm() -> None:
-    """Make SIGTERM raise SystemExit, so that context managers (the server) clean up."""
-    def handler(signum, frame):
-        raise SystemExit(128 + signum)
-
-    signal.signal(signal.SIGTERM, handler)
 
 
 class LiveView:
