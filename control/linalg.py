@@ -5,7 +5,7 @@ and a certified lower bound on a matrix's singular-value ratio, with the rank cu
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from ..jit import njit
 
 #: singular values of A below this fraction of the largest are null-space directions (as in least_squares)
 RANK_TOLERANCE = 1e-10

@@ -18,7 +18,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from ..jit import njit
 from scipy.linalg import lapack
 
 from .base import Command, StepInput

@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
-from numba import njit
+from ..jit import njit
 from scipy.linalg import lapack
 
 from ..errors import ConfigError

@@ -20,7 +20,7 @@ import time
 import daqp
 import numpy as np
 import qpsolvers
-from numba import njit
+from ..jit import njit
 
 from ..errors import ConfigError, ZoomvsError
 

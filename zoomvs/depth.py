@@ -21,7 +21,7 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from .jit import njit
 from scipy.linalg import cholesky, solve_triangular
 
 from .errors import ConfigError

@@ -20,7 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from .jit import njit
 
 from .camera import ZoomCamera
 from .depth import DepthEstimator, DepthObservation

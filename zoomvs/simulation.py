@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 import pinocchio as pin
-from numba import njit
+from .jit import njit
 from scipy.linalg import lapack
 
 from .camera import ZoomCamera

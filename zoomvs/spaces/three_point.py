@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from ..jit import njit
 
 from ..errors import GeometryError
 from .base import FeatureSpace, angle_last_error
