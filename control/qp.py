@@ -201,7 +201,7 @@ class QPController:
     lens: LensLimits
     visibility: VisibilityBarrier | None = None
     joint_limits: JointLimits | None = None
-    solvers: tuple[str, ...] = ("daqp", "proxqp")
+    solvers: tuple[str, ...] = ("daqp", "piqp")
     priority: str = "strict"  #: "strict" (lexicographic, two stages) or "weighted" (one weighted sum)
     name: str = "qp"
     _layout: Layout | None = field(default=None, repr=False)

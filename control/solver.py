@@ -26,10 +26,12 @@ from ..errors import ConfigError, ZoomvsError
 
 #: solver options that make the answer accurate enough to pass the residual check (1e-7) of :func:`solve`;
 #: daqp's default primal tolerance, 1e-6, let a joint held on its bound cross it by up to 1e-6, and every
-#: such step fell back to proxqp
+#: such step fell back. The fallback, piqp (interior point), needs none: on 200 Panda and UR5 QPs of the tests'
+#: family it failed none, within 6e-9 (relative) of daqp's optimum, 0.11 ms median; proxqp at eps_abs = 1e-9
+#: ran out of iterations on 9 of them on an AMD EPYC (1e-8: none, 1.3 ms median, 7 ms p90); osqp failed 34
 SOLVER_OPTIONS = {"daqp": {"primal_tol": 1e-9},
                   "osqp": {"eps_abs": 1e-8, "eps_rel": 1e-8, "polish": True, "max_iter": 100000},
-                  "proxqp": {"eps_abs": 1e-9}}
+                  "proxqp": {"eps_abs": 1e-8}}
 _DAQP_FREE = 1e30  #: daqp's infinity: a bound at or beyond it does not bind
 _NONE = np.empty(0)  #: the rows or bounds of a problem without them; read-only
 _NONE.flags.writeable = False

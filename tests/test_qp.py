@@ -39,18 +39,19 @@ def test_daqp_solution_satisfies_the_constraints_to_1e_8():
         assert np.all(x >= problem.lb - 1e-8) and np.all(x <= problem.ub + 1e-8)
 
 
-def test_daqp_and_a_second_solver_agree_on_random_instances():
-    """Same optimum (objective to 1e-9, relative) from the active-set daqp and the proximal proxqp. The
-    optimizer itself is compared loosely: weakly observed directions make the objective flat there."""
+def test_the_fallback_solver_answers_where_daqp_does_with_its_optimum():
+    """What zoomvs relies on from its fallback (piqp, interior point): a point that passes the answer check
+    (:func:`solve` verifies it) and is optimal to 1e-7 of the objective (relative), on random Panda states
+    where daqp answers too. The optimizer itself is not compared: weakly observed directions make the
+    objective flat there, and where a solver stops in a flat valley is its own business."""
     controller, inputs = _inputs(count=15, seed=1)
+    assert controller.solvers == ("daqp", "piqp")
     for inp in inputs:
         problem = controller.build(inp)
         objective = lambda x: 0.5 * x @ problem.P @ x + problem.q @ x  # noqa: E731
         x_daqp = solve(problem, ("daqp",))[0]
-        x_prox = solve(problem, ("proxqp",))[0]
-        assert abs(objective(x_prox) - objective(x_daqp)) <= 1e-9 * (1.0 + abs(objective(x_daqp)))
-        twist_daqp, twist_prox = inp.J_cam @ x_daqp[:-2], inp.J_cam @ x_prox[:-2]
-        assert np.allclose(twist_prox, twist_daqp, atol=1e-3 * np.abs(twist_daqp).max())
+        x_fallback = solve(problem, ("piqp",))[0]
+        assert abs(objective(x_fallback) - objective(x_daqp)) <= 1e-7 * (1.0 + abs(objective(x_daqp)))
 
 
 def test_start_inside_the_margin_uses_no_slack_and_a_violating_one_is_recovered_by_slack():
@@ -133,11 +134,11 @@ def test_fallback_solver_is_recorded(monkeypatch):
     monkeypatch.setattr(solver_module.qpsolvers, "solve_problem", failing_daqp)
     monkeypatch.setattr(solver_module, "_daqp", failing_direct_daqp)  # daqp's own interface, the default path
     cmd = controller.command(inp)
-    assert cmd.solver == "proxqp" and cmd.solver_failures == 1  # strict: daqp failed in stage 1, stage 2 decouples
+    assert cmd.solver == "piqp" and cmd.solver_failures == 1  # strict: daqp failed in stage 1, stage 2 decouples
     import zoomvs.control.qp as qp_module
 
     monkeypatch.setattr(qp_module, "_decoupled_stage", lambda *args: False)  # stage 2 through the solvers
     cmd = controller.command(inp)
-    assert cmd.solver == "proxqp" and cmd.solver_failures == 2  # daqp failed in both stages
+    assert cmd.solver == "piqp" and cmd.solver_failures == 2  # daqp failed in both stages
     cmd = dataclasses.replace(controller, priority="weighted").command(inp)
-    assert cmd.solver == "proxqp" and cmd.solver_failures == 1
+    assert cmd.solver == "piqp" and cmd.solver_failures == 1

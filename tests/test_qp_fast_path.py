@@ -153,8 +153,8 @@ def test_a_daqp_answer_that_fails_the_check_falls_back(monkeypatch):
         return x + 1.0, fval, exitflag, info
 
     monkeypatch.setattr(solver_module.daqp, "solve", off_by_one)
-    x, name, failures, _ = solve(problem, ("daqp", "proxqp"))
-    assert (name, failures) == ("proxqp", 1) and problem.violation(x) <= 1e-7
+    x, name, failures, _ = solve(problem, ("daqp", "piqp"))
+    assert (name, failures) == ("piqp", 1) and problem.violation(x) <= 1e-7
     with pytest.raises(QPError, match="daqp: constraint violation"):
         solve(problem, ("daqp",))
 

@@ -114,7 +114,7 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[Any, str], Any], Any]]] = {
                    "visibility_alpha": (number(positive=True), 5.0),
                    "visibility_buffer": (number(non_negative=True), 1.0), "slack_penalty": (number(positive=True), 1e2),
                    "joint_limits": (boolean, True), "joint_limit_gain": (number(positive=True), 0.5),
-                   "solver": (string, "daqp"), "fallback_solver": (string, "proxqp")},
+                   "solver": (string, "daqp"), "fallback_solver": (string, "piqp")},
     "plant": {"type": (choice(("free-camera", "arm")), "free-camera"), "dofs": (integer((4, 6)), 4),
               "robot": (string, None), "actuation": (choice(("velocity", "torque")), "velocity"),
               # the torque plant's (zoomvs.torque): sub-step (s), tracking law, K (1/s), zoom lag τ_z (s)
