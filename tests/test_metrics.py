@@ -194,3 +194,25 @@ def test_the_summary_gives_the_depth_scale_and_says_it_is_unobservable_in_an_inv
     assert line.endswith(f"common scale mean Ẑ / mean Z = {scale:.3f} (unobservable in this space)")
     observable = {**summary, "depth_scale_observable": True}
     assert "unobservable" not in "\n".join(summary_lines(observable, None))
+
+
+def test_a_noise_free_run_prints_no_steady_state_and_no_report_time_it_never_reached():
+    """panda-qp-lens-limit converges at about 6 s: no steady-state RMS (that is what a noisy run is judged on)
+    and no line for t = 22 s (the paper's run time), which the run did not reach."""
+    _, summary = run_experiment("panda-qp-lens-limit")
+    assert summary["steady"] is None and summary["at_report_time"] is None and summary["time_s"] < 22.0
+    text = "\n".join(summary_lines(summary, None))
+    assert "steady state" not in text and "at t = 22" not in text
+    assert "| – |" in comparison_table([(summary, None)])
+
+
+def test_a_noisy_run_prints_the_steady_state_it_is_judged_on():
+    sc = load_experiment("paper-sim2-noise", overrides={"run": {"t_max": 6.0}}).scenario
+    from zoomvs.metrics import summarize
+    from zoomvs.simulation import simulate, steady_error
+    run = simulate(sc)
+    summary = summarize(run)
+    translation = steady_error(run.log, sc.X_goal, sc.tolerances.steady_window, sc.dt)[0] * 1e3
+    assert summary["steady"]["translation_mm"] == pytest.approx(translation, rel=1e-12)
+    line = next(line for line in summary_lines(summary, None) if line.startswith("steady state"))
+    assert f"RMS over the last {sc.tolerances.steady_window:g} s: translation (largest axis) {translation:.4g} mm" in line

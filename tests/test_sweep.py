@@ -358,3 +358,12 @@ def test_failed_runs_get_replay_pages_of_the_same_runs(tmp_path):
         write_failure_replays(out, 1)
     with pytest.raises(ZoomvsError, match="holds no sweep results \\(results.jsonl\\)"):
         write_failure_replays(tmp_path, 1)
+
+
+def test_the_progress_bar_writes_a_line_per_tenth_when_stderr_is_not_a_terminal(tmp_path, capsys):
+    sweep = load_sweep(_sweep_file(tmp_path, count=10, t_max=0.05))
+    rows = run_sweep(sweep, InlineExecutor(), tmp_path / "o", progress=True)
+    err = capsys.readouterr().err
+    assert len(rows) == 20
+    assert 10 <= err.count("\n") <= 13 and err.count("\r") <= 13, err
+    assert "20/20" in err.splitlines()[-1]

@@ -152,8 +152,9 @@ def summarize(run: Run) -> dict:
         "time_s": float(log.t[-1]),
         "wall_time_s": run.wall_time,
         "final": _pose_figures(run, k_last),
-        "steady": dict(zip(("translation_mm", "rotation_rad"), np.multiply(
-            steady_error(log, sc.X_goal, sc.tolerances.steady_window, sc.dt), (1e3, 1.0)).tolist())),
+        "steady": dict(zip(("translation_mm", "rotation_rad"), np.multiply(  # what a noisy run is judged on
+            steady_error(log, sc.X_goal, sc.tolerances.steady_window, sc.dt), (1e3, 1.0)).tolist()))
+        if sc.sensing.noisy else None,
         "steady_window_s": sc.tolerances.steady_window,
         "retreat_mm": retreat(run),
         "time_to_converge_s": time_to_converge(run),

@@ -406,8 +406,9 @@ def summary_lines(summary: dict[str, Any], paper: dict[str, Any] | None) -> list
         f"steps / time    {summary['steps']} steps, {summary['time_s']:.2f} s simulated, {summary['wall_time_s']:.3f} s wall",
         f"final error     |x| {fin['err_x_mm']:.4g} mm  |y| {fin['err_y_mm']:.4g} mm  |z| {fin['err_z_mm']:.4g} mm  "
         f"yaw {fin['yaw_rad']:.3g} rad  tilt {fin['tilt_rad']:.3g} rad",
-        f"steady state    RMS over the last {summary['steady_window_s']:g} s: translation (largest axis) "
-        f"{summary['steady']['translation_mm']:.4g} mm, rotation {summary['steady']['rotation_rad']:.3g} rad",
+        *([] if summary["steady"] is None else [  # a noisy run: the figures it is judged on
+            f"steady state    RMS over the last {summary['steady_window_s']:g} s: translation (largest axis) "
+            f"{summary['steady']['translation_mm']:.4g} mm, rotation {summary['steady']['rotation_rad']:.3g} rad"]),
         f"final zoom      f = {fin['f_mm']:.2f} mm",
         f"retreat         {summary['retreat_mm']:.3g} mm back along the goal optical axis beyond the start and the goal; "
         + (f"time to converge {_seconds(summary['time_to_converge_s'])} (pose within {_settle(summary)} from then on)"
@@ -433,8 +434,6 @@ def summary_lines(summary: dict[str, Any], paper: dict[str, Any] | None) -> list
     if rep is not None:
         lines.append(f"at t = {summary['report_time_s']:g} s     |x| {rep['err_x_mm']:.4g} mm  |y| {rep['err_y_mm']:.4g} mm  "
                      f"|z| {rep['err_z_mm']:.4g} mm  yaw {rep['yaw_rad']:.3g} rad  f = {rep['f_mm']:.2f} mm  ‖s̃‖ = {rep['error_norm']:.3g}")
-    else:
-        lines.append(f"at t = {summary['report_time_s']:g} s     (the run ended at {summary['time_s']:.2f} s, before)")
     if paper is not None:
         err = paper.get("error_mm")
         parts = [f"paper {paper['label']}:"]
@@ -519,7 +518,7 @@ def comparison_table(rows: list[tuple[dict[str, Any], dict[str, Any] | None]]) -
     lines = [head, "|" + "---|" * (head.count("|") - head.count("\\|") - 1)]
     for s, paper in rows:
         fin, rep = s["final"], s["at_report_time"]
-        at = f"{rep['err_x_mm']:.3g}, {rep['err_y_mm']:.3g}, {rep['err_z_mm']:.3g}" if rep else "(ended before)"
+        at = f"{rep['err_x_mm']:.3g}, {rep['err_y_mm']:.3g}, {rep['err_z_mm']:.3g}" if rep else "–"
         ref = "–"
         if paper and paper.get("error_mm") is not None:
             e = paper["error_mm"]

@@ -48,7 +48,11 @@ def run_sweep(sweep: Sweep, executor: Executor, out_dir: Path, progress: bool = 
             record(store.rows[(name, s)])
     todo = [(v, s) for name, v, s in sweep.tasks() if alias[name] == name and (name, s) not in store.rows]
     pending: set[Future] = set()
-    with tqdm(total=len(todo), unit="run", desc=sweep.name, file=sys.stderr, disable=not (progress and todo)) as bar:
+    # on a terminal the bar redraws in place; in a log file a line at each tenth of the runs
+    lines = {} if sys.stderr.isatty() else {"mininterval": 0, "miniters": max(1, len(todo) // 10),
+                                           "bar_format": "{l_bar}{bar}{r_bar}\n"}
+    with tqdm(total=len(todo), unit="run", desc=sweep.name, file=sys.stderr, disable=not (progress and todo),
+              **lines) as bar:
 
         def collect(futures: Iterable[Future]) -> None:
             for future in futures:
@@ -98,13 +102,13 @@ def run_task(base: str, variant: dict[str, Any], start: dict[str, Any], start_id
     wall = time.perf_counter() - t0
     if log is not None:
         save_run(log, result, summary)
-    final, joints = summary["final"], summary["joints"]
+    final, joints, steady = summary["final"], summary["joints"], summary["steady"]  # steady: None without noise
     joint_steps = joints["steps_outside_limits"] if joints else 0
     success = summary["outcome"] == "converged" and summary["time_lost_s"] == 0.0 and joint_steps == 0  # SUCCESS
     return {**row, "success": success, "outcome": summary["outcome"], "message": summary["message"],
             "err_translation_mm": max(final["err_x_mm"], final["err_y_mm"], final["err_z_mm"]),
-            "err_rotation_rad": final["rotation_rad"], "steady_translation_mm": summary["steady"]["translation_mm"],
-            "steady_rotation_rad": summary["steady"]["rotation_rad"], "time_s": summary["time_s"],
+            "err_rotation_rad": final["rotation_rad"], "steady_translation_mm": steady and steady["translation_mm"],
+            "steady_rotation_rad": steady and steady["rotation_rad"], "time_s": summary["time_s"],
             "min_delta_px": summary["min_delta_px"], "time_outside_image_s": summary["time_outside_image_s"],
             "time_lost_s": summary["time_lost_s"],
             "time_outside_margin_s": summary["time_outside_margin_s"], "joint_limit_steps": joint_steps,
