@@ -1,6 +1,7 @@
 """Optional cross-check of the Pinocchio arm kinematics against Drake (``pip install zoomvs[drake]``).
 
-Skipped where pydrake is not installed. Drake parses the same example-robot-data URDF (geometry
+Skipped where pydrake is not installed, except where ZOOMVS_REQUIRE_DRAKE is set (CI sets it and installs
+the extra, so the cross-check runs there). Drake parses the same example-robot-data URDF (geometry
 stripped: kinematics need none) with its root link welded to the world, like Pinocchio's fixed base.
 
 Conventions: X_AB is frame B's pose in frame A (4×4); W world, P the camera's parent frame (``tool0``
@@ -13,13 +14,17 @@ zoomvs, are set in Drake to the loader's reference configuration q0 and their co
 
 from __future__ import annotations
 
+import os
 import xml.etree.ElementTree as ET
 
 import numpy as np
 import pinocchio as pin
 import pytest
 
-pydrake = pytest.importorskip("pydrake")
+if os.environ.get("ZOOMVS_REQUIRE_DRAKE"):
+    import pydrake  # noqa: F401  (an ImportError fails the run)
+else:
+    pydrake = pytest.importorskip("pydrake")
 
 from pydrake.multibody.parsing import Parser  # noqa: E402
 from pydrake.multibody.plant import MultibodyPlant  # noqa: E402
