@@ -50,9 +50,9 @@ def test_an_unknown_anchor_is_an_argument_error(capsys):
 
 def test_pink_reaches_the_hand_pose_of_the_recorded_run():
     pytest.importorskip("pink")
-    replay = bench.ControlStep("panda-qp-lens-limit")
+    replay = bench.ServoStep("panda-qp-lens-limit")
     pink = bench.PinkStep(replay)
-    assert pink.model is not replay.plant.model and pink.model.nq == replay.plant.model.nq == 7
+    assert pink.model is not replay.sc.robot.model and pink.model.nq == replay.sc.robot.model.nq == 7
     start = np.linalg.norm(pink.task.compute_error(pink.configuration))
     for _ in range(len(replay)):
         pink.step()
@@ -63,7 +63,7 @@ def test_pink_reaches_the_hand_pose_of_the_recorded_run():
 
 def test_corke_ibvs_converges_on_the_paper_scene():
     pytest.importorskip("machinevisiontoolbox")
-    replay = bench.ControlStep("paper-sim2")
+    replay = bench.ServoStep("paper-sim2")
     corke = bench.CorkeStep(replay)
     for _ in range(len(replay)):
         corke.step()
@@ -84,17 +84,12 @@ def test_the_interleaved_rounds_give_every_step_a_sample(capsys, target, anchor,
     assert out[3].startswith(f"  zoomvs ÷ {anchor}: ")
 
 
-def test_control_step_without_split_builds_once():
-    """The step timed against an anchor is the whole step with one build (the split builds stage 1 twice)."""
-    replay = bench.ControlStep("panda-qp-lens-limit")
-    builds = []
-    build = replay.sc.controller.build
-    object.__setattr__(replay.sc.controller, "build", lambda inp: builds.append(1) or build(inp))
-    try:
-        replay.step(0, split=True)
-        with_split = len(builds)
-        builds.clear()
-        replay.step(1)
-    finally:
-        object.__delattr__(replay.sc.controller, "build")
-    assert with_split == len(builds) + 1
+@pytest.mark.parametrize("experiment", ["panda-qp-lens-limit", "paper-sim2"])
+def test_the_timed_servo_step_gives_the_runs_commands(experiment):
+    """What the benchmarks time as the whole step is the servo's call of the run itself: Servo.step on the
+    run's frames (and, for the arm, its joint positions) gives the commands the run logged."""
+    replay = bench.ServoStep(experiment)
+    for k in range(60):
+        assert replay.step(k) > 0
+        assert np.allclose(replay.servo.state.command.qdot, replay.log.qdot[k], rtol=1e-9, atol=1e-12), k
+        assert replay.servo.state.command.f_rate == pytest.approx(replay.log.f_rate[k], rel=1e-9, abs=1e-15)

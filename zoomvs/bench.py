@@ -10,8 +10,9 @@ priorities, each with the fast paths and through qpsolvers only (``plain``: stag
 null space, the reference of the fast paths) — in turn at every step, so that their ratios are measured in
 one process, with the share of steps whose stage 2 decoupled (closed form, :func:`.control.qp._decoupled_stage`).
 
+The whole step is the public :meth:`Servo.step` (:class:`ServoStep`), on the run's frames, timed beside the parts.
 ``zoomvs bench panda --against pink`` and ``zoomvs bench paper --against corke`` (the ``bench`` extra) time
-the whole zoomvs step (:class:`ControlStep`) against an anchor's step in the same process, in interleaved
+it against an anchor's step in the same process, in interleaved
 rounds in a shuffled order, and print the ratio of the medians (:func:`bench_against`): pink's
 differential IK on the same Panda (:class:`PinkStep`) and Corke's machinevision-toolbox IBVS on the
 paper's scene (:class:`CorkeStep`). Absolute times depend on the machine and its load; the ratios are
@@ -34,6 +35,8 @@ from .config import load_experiment
 from .control import QPError, solve
 from .depth import DepthObservation
 from .errors import ZoomvsError
+from .sensing import Frame
+from .servo import Servo
 from .simulation import observe, simulate, step_input
 
 
@@ -52,8 +55,41 @@ def _qp_forms(controller) -> dict:
     return forms
 
 
+class ServoStep:
+    """The public :meth:`Servo.step` — the call a user's loop makes — on the frames of a recorded run of
+    ``experiment`` (simulated once here): at step k the frame the run's camera delivered (the true pixels,
+    NaN rows for the points outside the image; sensing without noise or latency), the focal length and,
+    for an arm, the joint positions, from which the servo computes J_cam with Pinocchio and the motion of
+    the step before. ``step(0)`` starts a new servo (untimed), as the replay wraps to the run's start."""
+
+    def __init__(self, experiment: str):
+        self.sc = sc = load_experiment(experiment).scenario
+        self.log = log = simulate(sc).log
+        self.q = log.q if log.q.shape[1] else [None] * len(log.t)
+        self.f = [float(f) for f in log.f]
+        self.J_cam = None if sc.robot is not None else sc.make_plant().camera_jacobian()
+        self.frames = []
+        for k in range(len(log.t)):
+            p = np.c_[log.p[k], np.ones(len(log.p[k]))]
+            p[~sc.camera.inside(p)] = np.nan
+            self.frames.append(Frame(p, self.f[k], k, log.eps_true[k]))
+        self.servo = None
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def step(self, k: int) -> float:
+        """Servo.step at frame k; its duration (s)."""
+        if k == 0:
+            self.servo = Servo.from_scenario(self.sc, self.J_cam)
+        frame, f, q, clock = self.frames[k], self.f[k], self.q[k], time.perf_counter
+        start = clock()
+        self.servo.step(frame, f, q=q)
+        return clock() - start
+
+
 class ControlStep:
-    """The control step of ``experiment`` on the recorded states of one of its runs (simulated once here).
+    """The parts of the control step of ``experiment`` on the recorded states of one of its runs (simulated once here).
 
     ``step(k)`` sets the plant to the recorded state k (camera pose or joint positions, focal length), then
     observes (features and Jacobians), updates the depth estimate and runs the controller (for the QP:
@@ -121,7 +157,8 @@ def time_control_step(experiment: str, steps: int = 5000) -> tuple[dict[str, np.
     replay = ControlStep(experiment)
     sc, is_qp = replay.sc, replay.is_qp
     names = ["kinematics", "features+jacobians", "depth update"] + (["qp assembly", "qp solve"] if is_qp else ["control law"])
-    parts = {name: np.empty(steps) for name in names + ["whole step"]}
+    parts = {name: np.empty(steps) for name in names + ["parts together", "Servo.step"]}
+    servo = ServoStep(experiment)
     forms = _qp_forms(sc.controller) if is_qp else {}
     labels = list(forms)
     form_samples = {label: np.empty(steps) for label in labels}
@@ -149,12 +186,14 @@ def time_control_step(experiment: str, steps: int = 5000) -> tuple[dict[str, np.
             parts["qp solve"][i] = t5 - t4  # the controller's whole command: stage 1's build, both stages, decode
         else:
             parts["control law"][i] = t5 - t4
-        parts["whole step"][i] = (t5 - t0) - (t4 - t_in)  # with one build, as in a run
+        parts["parts together"][i] = (t5 - t0) - (t4 - t_in)  # with one build, as in a run
+        parts["Servo.step"][i] = servo.step(i % len(servo))  # the whole step as a user's loop calls it
     return parts, problems, form_samples, (decoupled, sampled)
 
 
 def _print_parts(experiment: str, parts: dict[str, np.ndarray]) -> None:
-    print(f"{experiment}: one control step over {len(parts['whole step'])} steps (states replayed from a recorded run)")
+    print(f"{experiment}: one control step over {len(parts['Servo.step'])} steps (states replayed from a recorded run; "
+          f"the parts by a replay of the step's pieces, then the public Servo.step on the run's frames)")
     for name, samples in parts.items():
         print(f"  {name:20s} {_stats(samples)}")
 
@@ -245,12 +284,12 @@ class PinkStep:
     on the 7-joint arm the Hessian JᵀJ has rank 6, and at 1e-12 daqp fails on some steps (16 of the first
     600 from this start); at 1e-8, on none."""
 
-    def __init__(self, replay: ControlStep):
+    def __init__(self, replay: ServoStep):
         import pink
         import pinocchio as pin
 
         self.pink, self.dt = pink, replay.sc.dt
-        self.model = pin.Model(replay.plant.model)
+        self.model = pin.Model(replay.sc.robot.model)
         self.q0 = np.array(replay.log.q[0], dtype=float)
         goal = self.model.createData()
         pin.framesForwardKinematics(self.model, goal, np.array(replay.log.q[-1], dtype=float))
@@ -275,7 +314,7 @@ class CorkeStep:
     gain λ = the run's gain × dt per step. ``reset()`` returns to the start pose (and empties the history
     that ``step`` appends to)."""
 
-    def __init__(self, replay: ControlStep):
+    def __init__(self, replay: ServoStep):
         from machinevisiontoolbox import IBVS, CentralCamera
         from spatialmath import SE3
 
@@ -303,22 +342,20 @@ class CorkeStep:
 def bench_against(target: str, anchor: str, steps: int = 5000, rounds: int = 30, seed: int = 0) -> dict:
     """The zoomvs control step of the target's experiment against the anchor's step, in one process:
     ``rounds`` rounds, each a block of about steps/rounds zoomvs steps and a block of as many anchor steps
-    in an order shuffled by a seeded numpy Generator; every step timed. The zoomvs step is the whole
-    :meth:`ControlStep.step` (plant state, features and Jacobians, depth update, the controller's input,
-    assembly and solve: one build), on the run's recorded states in turn; the anchor steps its own
+    in an order shuffled by a seeded numpy Generator; every step timed. The zoomvs step is the public
+    :meth:`Servo.step` (:class:`ServoStep`: kinematics, features and Jacobians, depth update, the controller's
+    input, assembly and solve, the servo's bookkeeping), on the run's frames in turn; the anchor steps its own
     servo from the same start, both going back to the start when the replay wraps. Prints and returns
     the medians, p90s, the ratio of the medians and the 10–90 % range of the per-round ratios."""
     check_anchor(target, anchor)
     experiment = ANCHORS[anchor][1]
-    replay = ControlStep(experiment)
+    replay = ServoStep(experiment)
     other = PinkStep(replay) if anchor == "pink" else CorkeStep(replay)
     block = max(1, -(-steps // rounds))
     clock, n = time.perf_counter, len(replay)
     position = {"zoomvs": 0, anchor: 0}  # the step of each in its period of n steps
 
-    def zoomvs_step(k: int) -> float:
-        t = replay.step(k)[0]
-        return t[-1] - t[0]
+    zoomvs_step = replay.step
 
     def anchor_step(k: int) -> float:
         if k == 0:
@@ -346,7 +383,7 @@ def bench_against(target: str, anchor: str, steps: int = 5000, rounds: int = 30,
     per_round = np.median(ours, axis=1) / np.median(theirs, axis=1)
     ratio = float(np.median(ours) / np.median(theirs))
     lo, hi = np.percentile(per_round, [10, 90])
-    ours_label = f"zoomvs step ({replay.sc.controller.name}, {experiment})"
+    ours_label = f"zoomvs Servo.step ({replay.sc.controller.name}, {experiment})"
     print(f"{experiment} against {anchor}: {rounds} rounds of {block} zoomvs steps and {block} {anchor} steps each, "
           f"in an order shuffled per round (seed {seed}), in one process")
     print(f"  {ours_label:64s} {_stats(ours)}")
