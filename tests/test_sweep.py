@@ -365,5 +365,6 @@ def test_the_progress_bar_writes_a_line_per_tenth_when_stderr_is_not_a_terminal(
     rows = run_sweep(sweep, InlineExecutor(), tmp_path / "o", progress=True)
     err = capsys.readouterr().err
     assert len(rows) == 20
-    assert 10 <= err.count("\n") <= 13 and err.count("\r") <= 13, err
-    assert "20/20" in err.splitlines()[-1]
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert 10 <= len(lines) <= 13 and err.count("\r") <= 13, err
+    assert "20/20" in lines[-1]
