@@ -10,7 +10,7 @@ import numpy as np
 
 @dataclass(slots=True)
 class StepInput:
-    """The state of one control step, in plain numpy (see DESIGN "data flow").
+    """The state of one control step, in plain numpy (see docs/method.md §12.5).
 
     Pixel rows are ordered (u_1, v_1, u_2, v_2, …)."""
 

@@ -37,7 +37,7 @@ def test_pixel_jacobian_matches_finite_differences(skewed_camera):
 
 
 def test_pixel_jacobians_equal_k_times_l_as_spec_writes_it(skewed_camera):
-    """The kernel against SPEC §2 in plain numpy: J_i = K L(m_i, ε_i), L homogeneous 3×6, m_i = K⁻¹ p_i."""
+    """The kernel against docs/method.md (M7) in plain numpy: J_i = K L(m_i, ε_i), L homogeneous 3×6, m_i = K⁻¹ p_i."""
     rng = np.random.default_rng(3)
     for cam, f in ((skewed_camera, 0.014), (ZoomCamera(), 0.02)):
         K = cam.intrinsics(f)
@@ -50,7 +50,7 @@ def test_pixel_jacobians_equal_k_times_l_as_spec_writes_it(skewed_camera):
 
 
 def test_zoom_jacobian_matches_finite_differences(skewed_camera):
-    """∂p/∂f = (∂K/∂f) m (SPEC §2), which the linearization reads as d / f, d = p − c."""
+    """∂p/∂f = (∂K/∂f) m (docs/method.md (M9)), which the linearization reads as d / f, d = p − c."""
     for cam, f in ((skewed_camera, 0.02), (ZoomCamera(), 0.02)):
         P_C = points_in_frame(start_pose(), PAPER_POINTS)
         p = cam.project(P_C, f)

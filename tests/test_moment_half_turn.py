@@ -1,4 +1,4 @@
-"""The moment space and a half turn about the optical axis (SPEC §3.2).
+"""The moment space and a half turn about the optical axis (docs/method.md §4.4–§4.5).
 
 The normalized points of the moment space are centred and white, so s lies on a sphere (‖s‖² = 2n) and a
 half turn of the camera about its optical axis gives s = −s*, the antipode of the goal: Ĵᵀs̃ = 0 there and

@@ -1,4 +1,4 @@
-"""The paper's simulations 1–3 (SPEC §7), judged on the true camera pose."""
+"""The paper's simulations 1–3 (docs/method.md §13), judged on the true camera pose."""
 
 import numpy as np
 import pytest

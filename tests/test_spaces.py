@@ -75,7 +75,7 @@ def test_zoom_sensitivity_matches_finite_differences_and_vanishes_in_invariant_s
 
 @pytest.mark.parametrize("name", ALL)
 def test_jacobian_splits_into_depth_regressor_and_rotation(name, skewed_camera):
-    """J(ε) v_c = W(v) ε + J_R ω to machine precision (SPEC §6)."""
+    """J(ε) v_c = W(v) ε + J_R ω to machine precision (docs/method.md (M26))."""
     space, cam, f = _space(name), skewed_camera, 0.015
     p, eps = _image(cam, start_pose(), f)
     lin = linearize(space, p, cam.intrinsics(f), f)
@@ -89,7 +89,7 @@ def test_jacobian_splits_into_depth_regressor_and_rotation(name, skewed_camera):
 
 
 def test_three_point_regressor_matches_spec_formula():
-    """W[i, i] += a_i, W[i, j] −= q_ji a_j with a_k = Q⁻¹(−K v + p_k v_z) (SPEC §6)."""
+    """W[i, i] += a_i, W[i, j] −= q_ji a_j with a_k = Q⁻¹(−K v + p_k v_z) (docs/method.md (M27))."""
     cam, f = ZoomCamera(), 0.015
     p, _ = _image(cam, start_pose(), f)
     K = cam.intrinsics(f)
@@ -111,7 +111,7 @@ def test_three_point_regressor_matches_spec_formula():
 @pytest.mark.parametrize("references", [(0, 1, 2), (4, 1, 7), (11, 0, 5)])
 def test_three_point_kernel_is_spec_formula_in_numpy(references, skewed_camera):
     """s = (Q⁻¹ p_k) over the other points and D = C ⊗ Q⁻¹[:, :2], C_kj = δ_kj − q_k[j'] (reference j = r_j'),
-    from dq_k = Q⁻¹ (dp_k − Σ_j q_kj dp_rj) (SPEC §3.1), with Q⁻¹ by LAPACK, to 1e-12 (triples the space
+    from dq_k = Q⁻¹ (dp_k − Σ_j q_kj dp_rj) (docs/method.md (M12)), with Q⁻¹ by LAPACK, to 1e-12 (triples the space
     accepts: a nearly collinear one, such as points 12, 1, 7, loses digits in either form)."""
     space = make_space("three-point", references=references)
     rng = np.random.default_rng(5)
@@ -164,7 +164,7 @@ def test_exactly_collinear_references_are_an_error_of_the_kernel():
 @pytest.mark.parametrize("name", INVARIANT + ["three-point-angle"])
 def test_common_depth_scale_is_unobservable(name):
     """K-invariant features cannot see a common scale of the depths: W(v) 1 = 0. For the three-point
-    space this is SPEC's "all-equal estimates make the translational columns vanish"."""
+    space this is docs/method.md §5.2: "all-equal estimates make Ĵ's translational columns vanish"."""
     cam, f = ZoomCamera(), 0.015
     p, _ = _image(cam, start_pose(), f)
     lin = linearize(_space(name), p, cam.intrinsics(f), f)

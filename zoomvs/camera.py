@@ -1,4 +1,4 @@
-"""Pinhole zoom camera: intrinsics K(f), projection, pixel Jacobians (SPEC §1–2).
+"""Pinhole zoom camera: intrinsics K(f), projection, pixel Jacobians (docs/method.md §1–§2).
 
 Conventions: camera frame x right, y down, z along the optical axis; normalized point m = P_C / Z,
 inverse depth ε = 1/Z, pixel point p = K m. Twists v_c = (v, ω) are expressed in the camera frame.

@@ -1,4 +1,4 @@
-"""Inverse-depth estimators ε̂ (SPEC §6).
+"""Inverse-depth estimators ε̂ (docs/method.md §6).
 
 Each camera frame the loop hands the estimator a :class:`DepthObservation`; the estimator returns ε̂_k,
 which the controller uses in Ĵ(ε̂). ``fixed`` keeps its initial estimates, ``true`` reads the

@@ -1,4 +1,4 @@
-"""Run summary (SPEC §7): convergence, final pose error, retreat and time to converge, zoom, visibility and
+"""Run summary (docs/method.md §11): convergence, final pose error, retreat and time to converge, zoom, visibility and
 depth figures."""
 
 from __future__ import annotations

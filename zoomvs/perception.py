@@ -1,4 +1,4 @@
-"""The servo's image at each control step (DESIGN "data flow": frames ─▶ features, depth estimate).
+"""The servo's image at each control step (docs/method.md §12: frames ─▶ features, depth estimate).
 
 Frames (:class:`~zoomvs.sensing.Frame`) arrive at the camera's rate, possibly late. Between frames the
 servo holds the newest frame's features and linearization ("hold"), or predicts the image from what the

@@ -1,5 +1,5 @@
 """The servo a user drives: perception, depth estimator and controller composed, one call per control
-period (DESIGN "data flow"):
+period (docs/method.md §12.5):
 
     frame (p̃, f̂) ─perception─▶ s, Ĵ(ε̂) ─estimator─▶ ε̂ ─controller─▶ (q̇, ḟ)
 

@@ -1,5 +1,5 @@
 """The simulation: a :class:`~zoomvs.servo.Servo` driven with a plant, a camera and a sensor; it owns
-time, logging and the judgement of the run. One step (SPEC §4–6, DESIGN "data flow"):
+time, logging and the judgement of the run. One step (docs/method.md §12.5; the judgement §11):
 
     plant (X_WC, f) ─project─▶ p ─sensor─▶ p̃ ─servo─▶ (q̇, ḟ) ─▶ plant
 

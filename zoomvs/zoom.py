@@ -1,4 +1,4 @@
-"""Zoom policies: how f evolves from the visibility margin δ (SPEC §5, the paper's §3.2 corrected).
+"""Zoom policies: how f evolves from the visibility margin δ (docs/method.md §7, the paper's §3.2 corrected).
 
 Every policy carries the :class:`Margins` (δ_min, δ_max): they are the one definition of the margins,
 read by the rule, the QP's visibility barrier, the metrics, the report and the run log.

@@ -1,4 +1,4 @@
-"""Feature spaces: the K-invariant spaces of SPEC §3 and the pixel IBVS baseline."""
+"""Feature spaces: the K-invariant spaces of docs/method.md §4 and the pixel IBVS baseline."""
 
 from __future__ import annotations
 

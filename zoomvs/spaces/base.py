@@ -2,7 +2,7 @@
 
 A space maps the pixel points p (n×3, homogeneous) to a feature vector s and gives its sensitivity
 D = ∂s/∂p as an m×2n matrix (column 2j + c is ∂s/∂p_j[c], c ∈ {u, v}). Everything else follows once,
-here, for every space: with ṗ_i = J_i v_c + (∂p_i/∂f) ḟ and J_i = K L(m_i, ε_i) (SPEC §2,
+here, for every space: with ṗ_i = J_i v_c + (∂p_i/∂f) ḟ and J_i = K L(m_i, ε_i) (docs/method.md §2.2,
 :func:`~zoomvs.camera.pixel_jacobians`),
 
     ṡ = D ṗ = W(v) ε + J_R ω + s_f ḟ,
@@ -29,7 +29,7 @@ class FeatureSpace(ABC):
 
     #: short name used in experiment files and reports
     name: str = ""
-    #: True if s does not depend on the intrinsics K (SPEC §3)
+    #: True if s does not depend on the intrinsics K (docs/method.md §3)
     invariant: bool = True
 
     @abstractmethod

@@ -1,4 +1,4 @@
-"""Moment (Cholesky) invariant space (Malis 2004, the paper's ref. [12]; SPEC §3.2).
+"""Moment (Cholesky) invariant space (Malis 2004, the paper's ref. [12]; docs/method.md §4.4–§4.6).
 
 S = (1/n) Σ_i p_i p_iᵀ = K S_m Kᵀ. With the "reversed" Cholesky factor S = T Tᵀ, T upper triangular
 with positive diagonal, T = K T_m, so q_i = T⁻¹ p_i = T_m⁻¹ m_i is free of K (skew and aspect included).

@@ -1,4 +1,4 @@
-"""Classical pixel IBVS features (SPEC §3.3): s = (u_1, v_1, …, u_n, v_n). Not K-invariant: valid only
+"""Classical pixel IBVS features (docs/method.md §4.7): s = (u_1, v_1, …, u_n, v_n). Not K-invariant: valid only
 when the desired image was taken with the current intrinsics. The ablation baseline."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Three-point projective invariant space (the paper, eqs. 4–11; SPEC §3.1).
+"""Three-point projective invariant space (the paper, eqs. 4–11; docs/method.md §4.2–§4.3).
 
 Q = [p_r1 p_r2 p_r3] from three reference points, q_i = Q⁻¹ p_i = M⁻¹ m_i. Q's third row is (1, 1, 1),
 so Σ_j q_ji = 1 and the references map to e1, e2, e3; s stacks the three entries of q_i of every other
