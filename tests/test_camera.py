@@ -36,7 +36,7 @@ def test_pixel_jacobian_matches_finite_differences(skewed_camera):
         assert np.allclose(J[:, :, k], numeric, rtol=1e-6, atol=1e-5), f"twist component {k}"
 
 
-def test_pixel_jacobians_equal_k_times_l_as_spec_writes_it(skewed_camera):
+def test_pixel_jacobians_equal_k_times_l_as_the_method_writes_it(skewed_camera):
     """The kernel against docs/method.md (M7) in plain numpy: J_i = K L(m_i, ε_i), L homogeneous 3×6, m_i = K⁻¹ p_i."""
     rng = np.random.default_rng(3)
     for cam, f in ((skewed_camera, 0.014), (ZoomCamera(), 0.02)):

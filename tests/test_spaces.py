@@ -88,7 +88,7 @@ def test_jacobian_splits_into_depth_regressor_and_rotation(name, skewed_camera):
         assert np.allclose(lhs, rhs, rtol=1e-12, atol=1e-12 * np.abs(lhs).max())
 
 
-def test_three_point_regressor_matches_spec_formula():
+def test_three_point_regressor_matches_the_method_formula():
     """W[i, i] += a_i, W[i, j] −= q_ji a_j with a_k = Q⁻¹(−K v + p_k v_z) (docs/method.md (M27))."""
     cam, f = ZoomCamera(), 0.015
     p, _ = _image(cam, start_pose(), f)
@@ -109,7 +109,7 @@ def test_three_point_regressor_matches_spec_formula():
 
 
 @pytest.mark.parametrize("references", [(0, 1, 2), (4, 1, 7), (11, 0, 5)])
-def test_three_point_kernel_is_spec_formula_in_numpy(references, skewed_camera):
+def test_three_point_kernel_is_the_method_formula_in_numpy(references, skewed_camera):
     """s = (Q⁻¹ p_k) over the other points and D = C ⊗ Q⁻¹[:, :2], C_kj = δ_kj − q_k[j'] (reference j = r_j'),
     from dq_k = Q⁻¹ (dp_k − Σ_j q_kj dp_rj) (docs/method.md (M12)), with Q⁻¹ by LAPACK, to 1e-12 (triples the space
     accepts: a nearly collinear one, such as points 12, 1, 7, loses digits in either form)."""
