@@ -7,7 +7,7 @@
 - :mod:`.gain`: the servo gain, fixed or adaptive λ(‖s̃‖, t), for both laws.
 """
 
-from .base import Command, StepInput
+from .base import Command, Controller, StepInput
 from .gain import AdaptiveGain, FixedGain
 from .contract import Constraint, Objective
 from .constraints import JointLimits, LensLimits, VisibilityBarrier
@@ -16,6 +16,6 @@ from .qp import QPController
 from .solver import QPError, QPProblem, check_solvers, solve
 from .tasks import DampingTask, FeatureTask, ZoomTask
 
-__all__ = ["Command", "StepInput", "PseudoInverseController", "least_squares", "QPController", "QPError",
+__all__ = ["Command", "Controller", "StepInput", "PseudoInverseController", "least_squares", "QPController", "QPError",
            "QPProblem", "check_solvers", "solve", "FeatureTask", "ZoomTask", "DampingTask", "VisibilityBarrier",
            "JointLimits", "LensLimits", "AdaptiveGain", "FixedGain", "Objective", "Constraint"]

@@ -1,9 +1,10 @@
-"""What a controller reads each step and what it returns."""
+"""What a controller reads each step, what it returns, and the contract of a control law."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -46,3 +47,11 @@ class Command:
     solver_failures: int = 0  #: solvers that failed before the one that answered
     solver: str = ""
     waiting: bool = False  #: too few points in view: the camera is held while the zoom zooms out
+
+
+class Controller(Protocol):
+    """A control law: (q̇, ḟ) from one step's :class:`StepInput`."""
+
+    name: str
+
+    def command(self, inp: StepInput) -> Command: ...

@@ -18,7 +18,8 @@ from zoomvs.control import Command
 from zoomvs.errors import ConfigError
 from zoomvs.metrics import summarize
 from zoomvs.geometry import points_in_frame, pose_error
-from zoomvs.simulation import RemainingMotion, Tolerances, _judge_pose, observe, simulate, step_input
+from zoomvs.scenario import Tolerances
+from zoomvs.simulation import RemainingMotion, _judge_pose, observe, simulate, step_input
 
 from conftest import run_experiment
 

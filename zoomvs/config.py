@@ -28,7 +28,7 @@ from .errors import ConfigError, DepthInitializationError, GeometryError
 from .sensing import BETWEEN_FRAMES, Sensing, latency_in_frames
 from .schema import REQUIRED, boolean, choice, integer, number, string, string_list, validate, vector
 from .geometry import points_in_frame, pose, rotation_from_rotvec
-from .simulation import Scenario, Tolerances
+from .scenario import Scenario, Tolerances
 from .spaces import SPACE_NAMES, affine_weight, make_space
 from .zoom import ZOOM_NAMES, Margins, ZoomRule, make_zoom
 

@@ -20,7 +20,7 @@ from .files import atomic_write, write_text  # noqa: E402
 from .geometry import points_in_frame, pose_error  # noqa: E402
 from .metrics import depth_scale, relative_depth_error, relative_depths, settle_tolerance, time_to_converge  # noqa: E402
 from .runlog import Run  # noqa: E402
-from .simulation import OUTCOMES  # noqa: E402
+from .scenario import OUTCOMES  # noqa: E402
 
 
 def save_figure(fig: plt.Figure, path: Path) -> Path:

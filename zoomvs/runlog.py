@@ -27,7 +27,7 @@ from .errors import ZoomvsError
 from .files import atomic_write
 
 if TYPE_CHECKING:
-    from .simulation import Scenario
+    from .scenario import Scenario
 
 FORMAT = "zoomvs-run-log"
 VERSION = 2  # 2: joint velocities v

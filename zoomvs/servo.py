@@ -20,13 +20,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 
 from .camera import ZoomCamera
-from .control import Command, StepInput
+from .control import Command, Controller, StepInput
 from .depth import DepthEstimator
 from .errors import TargetLost
 from .perception import Observation, Perception, homogeneous
@@ -36,15 +36,7 @@ from .zoom import UNSEEN, FixedZoom, ZoomRule
 
 if TYPE_CHECKING:
     from .robot import Robot
-    from .simulation import Scenario
-
-
-class Controller(Protocol):
-    """A control law: (q̇, ḟ) from one step's :class:`StepInput`."""
-
-    name: str
-
-    def command(self, inp: StepInput) -> Command: ...
+    from .scenario import Scenario
 
 
 @dataclass(slots=True)
