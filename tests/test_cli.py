@@ -9,7 +9,8 @@ import pytest
 
 from zoomvs.cli import main
 from zoomvs.config import available_experiments, load_experiment
-from zoomvs.runlog import RunLogError, load_run
+from zoomvs.errors import RunLogError
+from zoomvs.runlog import load_run
 
 BASE = 'extends = "paper-sim2"\n'
 

@@ -17,10 +17,11 @@ import numpy as np
 import numpy.lib.format as npy
 import pytest
 
-from zoomvs import runlog
+from zoomvs import runlog_checks
 from zoomvs.config import load_experiment
 from zoomvs.metrics import summarize
-from zoomvs.runlog import RunLogError, load_run, save_run
+from zoomvs.errors import RunLogError
+from zoomvs.runlog import load_run, save_run
 from zoomvs.runlog import RunLog
 from zoomvs.simulation import simulate
 
@@ -191,7 +192,7 @@ LOGS = {
     "f shorter": (changed(f=_shorter), "log.npz: inconsistent run log (f has shape (50,), expected (101,))"),
     "p of 3 columns": (changed(p=lambda p: np.zeros((101, 12, 3))), "log.npz: inconsistent run log (p has shape (101, 12, 3), expected (101, 12, 2))"),
     "p_star of 11 points": (changed(p_star=lambda p: p[:11]), "log.npz: inconsistent run log (p_star has shape (11, 2), expected (12, 2))"),
-    "no steps": (changed(**{name: (lambda a: a[:0]) for name in runlog.SHAPES if name != "p_star"}), "log.npz: the run log has no steps"),
+    "no steps": (changed(**{name: (lambda a: a[:0]) for name in runlog_checks.SHAPES if name != "p_star"}), "log.npz: the run log has no steps"),
     "header of 7 TiB": (huge_header, "log.npz: t.npy declares shape (1000000000000,) of float64 (7.45e+03 GiB) but holds 808 bytes"),
     "3,000 s at 25 fps": (long_run, "replay: 3000 s at 25 fps is 75,001 frames, more than 50,000; lower --fps to 16.5 or less"),
 }
@@ -269,11 +270,11 @@ def test_hostile_input_is_refused(refusals, name):
 # --- in-process -------------------------------------------------------------------------------------------
 
 def test_the_shapes_cover_every_run_log_array():
-    assert set(runlog.SHAPES) == set(RunLog.__dataclass_fields__) | {"p_star"}
+    assert set(runlog_checks.SHAPES) == set(RunLog.__dataclass_fields__) | {"p_star"}
 
 
 def test_a_log_larger_than_the_limit_is_refused_before_loading(good, monkeypatch):
-    monkeypatch.setattr(runlog, "MAX_BYTES", 10_000)
+    monkeypatch.setattr(runlog_checks, "MAX_BYTES", 10_000)
     with pytest.raises(RunLogError, match=r"its arrays take [\d,]+ bytes, more than the 10,000 bytes a run log may hold"):
         load_run(good)
 

@@ -21,3 +21,7 @@ class DepthInitializationError(ZoomvsError, ValueError):
 
 class TargetLost(GeometryError):
     """Too few target points are visible for the feature space."""
+
+
+class RunLogError(ZoomvsError):
+    """A file is not a readable zoomvs run log."""
