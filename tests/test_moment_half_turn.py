@@ -18,7 +18,7 @@ from zoomvs.metrics import summarize
 from zoomvs.simulation import simulate
 from zoomvs.spaces import make_space
 from zoomvs.spaces.moment import normalized_points
-from zoomvs.spaces.subset import MIN_POINTS, restrict
+from zoomvs.spaces.subset import restrict
 
 #: φ has weight 0.1, so the stop at ‖s̃‖ < 1e-6 leaves up to 1e-5 rad of rotation (measured 1.0e-5; the
 #: run's pose tolerance is 1e-4 rad)
@@ -100,7 +100,7 @@ def test_restrict_references_the_desired_images_visible_points():
     assert subset.name == "moment-angle" and subset.angle_weight == 2.0
     assert np.allclose(subset.reference, normalized_points(p_star[visible]))
     assert abs(subset.features(p_star[visible])[-1]) < 1e-12
-    assert MIN_POINTS["moment-angle"] == 3
+    assert subset.min_points == 3
     with pytest.raises(GeometryError, match="only 2 points are visible"):
         restrict(space, np.array([1, 4]), p_star, p)
     assert restrict(make_space("moment"), visible, p_star, p).name == "moment"

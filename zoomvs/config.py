@@ -29,7 +29,7 @@ from .sensing import BETWEEN_FRAMES, Sensing, latency_in_frames
 from .schema import REQUIRED, boolean, choice, integer, number, string, string_list, validate, vector
 from .geometry import points_in_frame, pose, rotation_from_rotvec
 from .scenario import Scenario, Tolerances
-from .spaces import SPACE_NAMES, affine_weight, make_space
+from .spaces import SPACE_NAMES, ThreePointSpace, affine_weight, make_space
 from .zoom import ZOOM_NAMES, Margins, ZoomRule, make_zoom
 
 CONTROLLER_NAMES = ("pseudo-inverse", "qp")
@@ -352,7 +352,7 @@ def load_experiment(name_or_path: str, controller: str | None = None,
 
     depth = cfg["depth"]
     eps0 = _initial_inverse_depths(depth, points, X_start, path)
-    if space.name.startswith("three-point") and depth["estimator"] != "true" and np.ptp(eps0) <= 1e-9 * eps0.max():
+    if isinstance(space, ThreePointSpace) and depth["estimator"] != "true" and np.ptp(eps0) <= 1e-9 * eps0.max():
         raise DepthInitializationError(
             f"{path}: depth.initial: all initial depth estimates are equal ({1 / eps0[0]:.4g} m); with the "
             f"three-point space this makes the translational columns of Ĵ vanish and the servo never moves. "

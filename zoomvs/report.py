@@ -16,6 +16,7 @@ from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
+from .control import QPController  # noqa: E402
 from .files import atomic_write, write_text  # noqa: E402
 from .geometry import points_in_frame, pose_error  # noqa: E402
 from .metrics import depth_scale, relative_depth_error, relative_depths, settle_tolerance, time_to_converge  # noqa: E402
@@ -375,7 +376,7 @@ def figures_for(run: Run) -> dict:
     figures = dict(FIGURES)
     if run.log.q.shape[1]:
         figures["joints"] = plot_joints
-    if run.scenario.controller.name == "qp":
+    if isinstance(run.scenario.controller, QPController):
         figures["qp"] = plot_qp
     return figures
 

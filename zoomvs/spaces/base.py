@@ -31,6 +31,8 @@ class FeatureSpace(ABC):
     name: str = ""
     #: True if s does not depend on the intrinsics K (SPEC §3)
     invariant: bool = True
+    #: the fewest visible points the space can servo on (each space sets it)
+    min_points: int
 
     @abstractmethod
     def features(self, p: np.ndarray, K: np.ndarray | None = None) -> np.ndarray:

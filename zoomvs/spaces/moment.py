@@ -209,6 +209,7 @@ class MomentSpace(FeatureSpace):
     ``affine_weight`` (append w (a, b, c, d, e) of the affine frame T_m = K̂(f̂)⁻¹ T; :func:`affine_weight`)."""
 
     name = "moment"
+    min_points = 3
 
     def __init__(self, with_angle: bool = False, angle_weight: float = DEFAULT_ANGLE_WEIGHT,
                  reference: np.ndarray | None = None, affine_weight: float | None = None,

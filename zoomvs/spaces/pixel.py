@@ -11,6 +11,7 @@ from .base import FeatureSpace
 class PixelSpace(FeatureSpace):
     name = "pixel"
     invariant = False
+    min_points = 3
 
     def features(self, p: np.ndarray, K: np.ndarray | None = None) -> np.ndarray:
         return p[:, :2].ravel()

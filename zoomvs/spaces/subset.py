@@ -21,22 +21,18 @@ from .moment import MomentSpace
 from .pixel import PixelSpace
 from .three_point import ThreePointSpace, normalized_condition
 
-#: the fewest visible points each space can servo on (the three-point space needs a point besides its references)
-MIN_POINTS = {"three-point": 4, "three-point-angle": 4, "moment": 3, "moment-angle": 3, "moment-angle-affine": 3,
-              "pixel": 3}
-
 
 def restrict(space: FeatureSpace, visible: np.ndarray, p_star: np.ndarray, p: np.ndarray,
              current: tuple[int, int, int] | None = None) -> FeatureSpace:
     """The space on the points ``visible`` (ascending indices into the target), for the desired image
     p* and the current image p (both of every point; only the visible rows of p are read). A three-point
     space keeps the ``current`` references (target indices) while they are visible, else its own, else
-    takes the best visible triple. Raises GeometryError if too few points are visible or no visible
-    triple is well conditioned."""
-    if len(visible) < MIN_POINTS[space.name]:
+    takes the best visible triple. Raises GeometryError if fewer than the space's ``min_points`` are
+    visible or no visible triple is well conditioned."""
+    if len(visible) < space.min_points:
         seen = f"{len(visible)} point is" if len(visible) == 1 else f"{len(visible)} points are"
         raise GeometryError(f"{space.name} space: only {seen} visible "
-                            f"(it needs {MIN_POINTS[space.name]})")
+                            f"(it needs {space.min_points})")
     if isinstance(space, MomentSpace):
         if not space.with_angle:
             return MomentSpace()

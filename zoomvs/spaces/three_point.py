@@ -85,6 +85,8 @@ class ThreePointSpace(FeatureSpace):
     """Parameters: ``references`` (three 0-based point indices), ``with_angle``, ``max_condition`` (of
     the normalized reference triangle, see :func:`normalized_condition`), ``angle_weight``."""
 
+    min_points = 4  #: its three references and a point besides
+
     def __init__(self, references: tuple[int, int, int] = (0, 1, 2), with_angle: bool = False,
                  max_condition: float = 100.0, angle_weight: float = 1.0) -> None:
         if len(set(references)) != 3:
