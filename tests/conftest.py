@@ -1,26 +1,29 @@
-"""Shared fixtures: the paper's target, cameras, and cached runs of the shipped experiments."""
+"""Fixtures shared by the tests, and the ``slow`` marker: every test under tests/system/ (whole
+simulations) is slow, and so is any test marked ``@pytest.mark.slow`` elsewhere (a subprocess, a
+browser, a sweep); ``pytest -m "not slow"`` is the quick run.
+
+Where a new test goes: tests/unit/ for one module's behaviour on small inputs (a Jacobian, a kernel,
+a QP, a config error), tests/system/ for whole runs and what they show, tests/cli/ for the ``zoomvs``
+command and its files. Shared helpers are in tests/support.py, the hostile-input harness in
+tests/hostile.py."""
 
 from __future__ import annotations
 
-import functools
+from pathlib import Path
 
 import numpy as np
 import pytest
+from support import PAPER_POINTS
 
 from zoomvs.camera import ZoomCamera
-from zoomvs.config import load_experiment
-from zoomvs.geometry import pose, rot_z
-from zoomvs.metrics import summarize
-from zoomvs.simulation import simulate
 
-PAPER_POINTS = np.array([
-    (0.5, -0.5, 2.01), (0.9, 0.2, 2.04), (-0.2, -0.2, 2.0), (0.9, -0.5, 2.01), (0.9, -0.9, 2.01), (0.5, -0.9, 2.01),
-    (0.7, -0.7, 2.01), (0.5, -0.2, 2.04), (0.7, 0.0, 2.04), (0.2, 0.2, 2.0), (0.2, -0.2, 2.0), (-0.2, 0.2, 2.0)])
+SYSTEM = Path(__file__).parent / "system"
 
 
-def start_pose(d=(0.7, 0.3, -0.1), yaw=0.3) -> np.ndarray:
-    R = rot_z(yaw)
-    return pose(R, -R @ np.array(d))
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        if SYSTEM in Path(item.fspath).parents:
+            item.add_marker(pytest.mark.slow)
 
 
 @pytest.fixture
@@ -32,14 +35,3 @@ def paper_points() -> np.ndarray:
 def skewed_camera() -> ZoomCamera:
     """Aspect ratio ≠ 1, skew θ ≠ 90° and an off-centre principal point: nothing special about K."""
     return ZoomCamera(ku=21000.0, kv=18500.0, u0=240.0, v0=270.0, theta=np.deg2rad(84.0))
-
-
-@functools.lru_cache(maxsize=None)
-def run_experiment(name: str, controller: str | None = None, **overrides):
-    """simulate() of a shipped experiment (cached per session), with its controller replaced and
-    Scenario fields overridden."""
-    sc = load_experiment(name, controller=controller).scenario
-    for key, value in overrides.items():
-        setattr(sc, key, value)
-    run = simulate(sc)
-    return run, summarize(run)

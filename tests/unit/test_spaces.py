@@ -10,7 +10,7 @@ from zoomvs.geometry import integrate_body_twist, points_in_frame, pose, rot_z
 from zoomvs.spaces import linearize, make_space, normalized_condition
 from zoomvs.spaces.moment import normalized_points
 
-from conftest import PAPER_POINTS, start_pose
+from support import PAPER_POINTS, start_pose
 
 ALL = ["three-point", "three-point-angle", "moment", "moment-angle", "pixel"]
 INVARIANT = ["three-point", "moment", "moment-angle"]

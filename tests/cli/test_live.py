@@ -11,6 +11,8 @@ import time
 
 import pytest
 
+pytestmark = pytest.mark.slow  # a meshcat server in a subprocess
+
 
 def _listeners(port: int) -> set[str]:
     """Addresses with a socket in LISTEN state on ``port`` (from /proc/net/tcp and tcp6)."""

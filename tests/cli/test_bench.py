@@ -48,6 +48,7 @@ def test_an_unknown_anchor_is_an_argument_error(capsys):
     assert err.startswith("zoomvs: error: argument --against: invalid choice: 'drake'") and len(err.splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_pink_reaches_the_hand_pose_of_the_recorded_run():
     pytest.importorskip("pink")
     replay = bench.ServoStep("panda-qp-lens-limit")
@@ -61,6 +62,7 @@ def test_pink_reaches_the_hand_pose_of_the_recorded_run():
     assert np.array_equal(pink.configuration.q, replay.log.q[0])
 
 
+@pytest.mark.slow
 def test_corke_ibvs_converges_on_the_paper_scene():
     pytest.importorskip("machinevisiontoolbox")
     replay = bench.ServoStep("paper-sim2")
@@ -73,6 +75,7 @@ def test_corke_ibvs_converges_on_the_paper_scene():
     assert corke.ibvs.history == [] and np.allclose(corke.ibvs.camera.pose.A, replay.sc.X_start)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("target, anchor, module", [("panda", "pink", "pink"), ("paper", "corke", "machinevisiontoolbox")])
 def test_the_interleaved_rounds_give_every_step_a_sample(capsys, target, anchor, module):
     pytest.importorskip(module)
@@ -84,6 +87,7 @@ def test_the_interleaved_rounds_give_every_step_a_sample(capsys, target, anchor,
     assert out[3].startswith(f"  zoomvs ÷ {anchor}: ")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("experiment", ["panda-qp-lens-limit", "paper-sim2"])
 def test_the_timed_servo_step_gives_the_runs_commands(experiment):
     """What the benchmarks time as the whole step is the servo's call of the run itself: Servo.step on the

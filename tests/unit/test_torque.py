@@ -122,6 +122,7 @@ def test_plant_zoom_without_lag_follows_the_command_and_with_lag_delays_a_ramp(p
     assert plant.zoom.reference - plant.f == pytest.approx(0.002 * DT * x / (1 - x), rel=1e-6)
 
 
+@pytest.mark.slow
 def test_panda_qp_converges_on_the_torque_plant():
     """Computed torque at 0.25 ms sub-steps under the QP at dt = 0.01 s: converged at 41.68 s (the
     velocity plant: 41.77 s), the camera pose error falling at every 0.5 s."""

@@ -9,7 +9,7 @@ from zoomvs.config import available_experiments, load_experiment
 from zoomvs.metrics import summarize
 from zoomvs.simulation import simulate
 
-from conftest import run_experiment
+from support import markdown_table, run_experiment
 
 ARM_EXPERIMENTS = [n for n in available_experiments() if load_experiment(n).robot is not None]
 #: the exact-sensing QP experiments (the noisy ones and the occlusion case have tests of their own)
@@ -87,10 +87,10 @@ def test_joint_bounds_are_active_on_the_way_and_the_servo_still_converges(name):
 def test_report_shows_both_controllers_side_by_side(tmp_path, capsys):
     assert main(["run", "panda-qp-lens-limit", "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out
-    assert "| | qp | pseudo-inverse |" in printed
+    assert list(markdown_table(printed, column="pseudo-inverse")[0])[1:] == ["qp", "pseudo-inverse"]
     out = tmp_path / "panda-qp-lens-limit"
     report = (out / "report.md").read_text()
-    assert "## Controllers side by side" in report and "| | qp | pseudo-inverse |" in report
+    assert list(markdown_table(report, column="pseudo-inverse")[0])[1:] == ["qp", "pseudo-inverse"]
     assert (out / "compare-pseudo-inverse" / "log.npz").is_file()
     names = sorted(p.name for p in (out / "figures").glob("*.png"))
     assert {"joints.png", "qp.png", "zoom_rate.png", "image.png"} <= set(names)

@@ -5,7 +5,7 @@ from scipy.linalg import lapack
 from zoomvs.depth import AdaptiveDepth, DepthFilter, DepthObservation, TrueDepth, implicit_step, make_estimator
 from zoomvs.errors import ConfigError
 
-from conftest import run_experiment
+from support import run_experiment
 
 
 def test_prediction_error_term_identifies_the_depths_with_rich_motion():
@@ -30,6 +30,7 @@ def test_tracking_term_follows_the_lyapunov_gradient():
     assert np.allclose(est.eps, eps0 + 0.01 * 0.5 * W.T @ s_tilde)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("space", ["three-point-angle", "moment"])
 def test_the_same_relative_start_gives_the_same_run_at_any_scene_scale(tmp_path, space):
     """The depth gains are dimensionless: the paper's simulation 2 with its scene and start scaled by 0.2
@@ -78,6 +79,7 @@ def test_the_pixel_noise_assumed_chooses_the_adaptive_law():
         make_estimator("adaptive", np.ones(3), noise_px=0.5, depth_range=(2.0, 1.0))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["paper-sim2", "paper-sim2-moment", "paper-sim2-literal"])
 def test_lyapunov_function_never_increases_with_true_depths(name):
     """ε̂ = ε (ε̃ = 0): V = ½‖s̃‖², and V̇ = −λ s̃ᵀ Ĵ Ĵ⁺ s̃ ≤ 0 along the whole discrete run."""
@@ -88,6 +90,7 @@ def test_lyapunov_function_never_increases_with_true_depths(name):
     assert np.all(increase <= 1e-12 * V[:-1]), f"V increased by {increase.max():.3g} at step {int(np.argmax(increase))}"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("dt", [0.005, 0.01, 0.02])
 @pytest.mark.parametrize("name", ["paper-sim2", "paper-sim3", "paper-sim2-moment"])
 def test_adaptive_depth_converges_over_a_range_of_control_periods(name, dt):

@@ -27,6 +27,8 @@ from zoomvs.simulation import simulate
 
 from hostile import refused
 
+pytestmark = pytest.mark.slow  # each input runs the zoomvs command in a subprocess
+
 LOG, PAGE = "log.npz", "page.html"
 REPLAY = ["replay", LOG, "--html", PAGE]
 Arrays = dict[str, np.ndarray]

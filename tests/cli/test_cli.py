@@ -131,6 +131,7 @@ def test_invalid_toml_and_cyclic_extends(tmp_path, capsys):
     _fails_with(capsys, ["run", str(tmp_path / "a.toml")], "'extends' makes a cycle")
 
 
+@pytest.mark.slow
 def test_run_writes_log_report_and_figures(tmp_path, capsys):
     text = BASE + "[run]\nt_max = 3.0\n"
     path = _write(tmp_path, text, "short.toml")

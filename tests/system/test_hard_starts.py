@@ -10,6 +10,8 @@ import csv
 import numpy as np
 import pytest
 
+from support import markdown_table
+
 from zoomvs.config import load_experiment
 from zoomvs.geometry import points_in_frame
 from zoomvs.sweep import InlineExecutor, Sweep, load_sweep, run_sweep, run_task, write_outputs
@@ -122,7 +124,9 @@ def test_a_named_start_sweep_runs_and_reports_per_start(tmp_path):
     write_outputs(sweep, rows, tmp_path / "o")
     summary = (tmp_path / "o" / "summary.md").read_text()
     assert "2 named starts per variant (yaw 1, closer)" in summary
-    assert "| start | space | success | outcome | time to converge (s) | retreat (mm) |" in summary
-    assert "| yaw 1 | three-point | no | pose-mismatch |" in summary
+    per_start = markdown_table(summary, column="start")
+    assert {"start", "space", "success", "outcome", "time to converge (s)", "retreat (mm)"} <= per_start[0].keys()
+    literal = next(r for r in per_start if (r["start"], r["space"]) == ("yaw 1", "three-point"))
+    assert (literal["success"], literal["outcome"]) == ("no", "pose-mismatch")
     with open(tmp_path / "o" / "runs.csv") as f:
         assert {r["start_name"] for r in csv.DictReader(f)} == {"yaw 1", "closer"}

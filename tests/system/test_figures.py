@@ -10,7 +10,7 @@ from matplotlib.colors import to_hex
 from zoomvs import report
 from zoomvs.config import CONTROLLER_NAMES
 
-from conftest import run_experiment
+from support import run_experiment
 
 MAIN = "panda-qp-lens-limit"
 

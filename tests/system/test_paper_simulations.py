@@ -5,7 +5,7 @@ import pytest
 
 from zoomvs.report import summary_lines
 
-from conftest import run_experiment
+from support import run_experiment
 
 OBSERVABLE = ["paper-sim1", "paper-sim2", "paper-sim3",
               "paper-sim1-moment", "paper-sim2-moment", "paper-sim3-moment"]

@@ -21,7 +21,7 @@ from zoomvs.geometry import points_in_frame, pose_error
 from zoomvs.scenario import Tolerances
 from zoomvs.simulation import RemainingMotion, _judge_pose, observe, simulate, step_input
 
-from conftest import run_experiment
+from support import run_experiment
 
 #: free camera, 6 DOF, the paper's target, start tilted 0.3 rad: (rotvec, goal position in the start camera).
 #: With the stop test ‖s̃‖ < 1e-6 alone the first ended 0.129 mm and the second 0.111 mm from the goal along

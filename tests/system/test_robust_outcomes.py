@@ -19,7 +19,7 @@ from zoomvs.config import load_experiment
 from zoomvs.metrics import summarize
 from zoomvs.simulation import simulate
 
-from conftest import run_experiment
+from support import run_experiment
 
 EPS = 1e-12
 

@@ -10,6 +10,8 @@ from concurrent.futures import ProcessPoolExecutor
 
 import pytest
 
+from support import markdown_table
+
 from zoomvs.cli import main
 from zoomvs.errors import ConfigError, ZoomvsError
 from zoomvs.sweep import InlineExecutor, load_results, load_sweep, run_sweep, wilson, write_failure_replays
@@ -221,10 +223,12 @@ def test_sweep_rows_and_table_carry_retreat_and_time_to_converge(tmp_path):
     rows[2].update(success=False, outcome="stall")
     rows.append({**base, "variant": "b", "start": 0, "time_s": 41.0})  # a row without the new columns (a hand-made one)
     table = summary_table(rows)
-    assert "| time to converge median / p95 (s) | retreat median / p95 (mm) | final f median (mm) | peak q̇/q̇_max |" in table.splitlines()[0]
+    columns = ("convergence time median / p95 (s)", "settled", "time to converge median / p95 (s)",
+               "retreat median / p95 (mm)", "final f median (mm)", "peak q̇/q̇_max")
+    a, b = ([row[c] for c in columns] for row in markdown_table(table))
     # convergence time over the 4 converged runs; time to converge over the 4 that settled; retreat over all 5
-    assert table.splitlines()[2].endswith("| 42 / 43.9 | 4 | 25 / 38.5 | 4 / 7.6 | – | – |")
-    assert table.splitlines()[3].endswith("| 41 / 41 | 0 | – / – | – / – | – | – |")
+    assert a == ["42 / 43.9", "4", "25 / 38.5", "4 / 7.6", "–", "–"]
+    assert b == ["41 / 41", "0", "– / –", "– / –", "–", "–"]
     assert plot_sweep(rows, tmp_path / "sweep.png").stat().st_size > 0
 
 

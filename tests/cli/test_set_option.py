@@ -20,6 +20,7 @@ def test_a_value_is_read_as_toml_and_a_bare_word_as_a_string(text, value):
     assert parse_value(text) == value and type(parse_value(text)) is type(value)
 
 
+@pytest.mark.slow
 def test_set_changes_the_run_and_its_compared_controller(tmp_path, capsys):
     """paper-sim2-zoom-out compares with the QP: both runs end at the time limit --set gives."""
     argv = ["run", "paper-sim2-zoom-out", "--no-figures", "--out", str(tmp_path), "--set", "run.t_max=60",

@@ -6,7 +6,7 @@ from zoomvs.errors import ConfigError, GeometryError
 from zoomvs.geometry import integrate_body_twist, points_in_frame
 from zoomvs.spaces import PixelSpace, linearize
 
-from conftest import PAPER_POINTS, start_pose
+from support import PAPER_POINTS, start_pose
 
 
 def test_intrinsics_follow_eq3(skewed_camera):

@@ -17,6 +17,8 @@ from zoomvs.sweep.definition import _version
 
 from hostile import refused
 
+pytestmark = pytest.mark.slow  # each input runs the zoomvs command in a subprocess
+
 LATIN1 = "# caf\xe9\n".encode("latin-1")  #: a byte sequence that is not UTF-8
 
 SWEEP = """base = "paper-sim2"

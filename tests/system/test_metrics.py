@@ -13,7 +13,7 @@ from zoomvs.metrics import (SETTLE_ROTATION, depth_scale, relative_depth_error, 
 from zoomvs.report import comparison_table, side_by_side, summary_lines
 from zoomvs.runlog import Run, RunLog
 
-from conftest import run_experiment
+from support import markdown_table, run_experiment, table_row
 
 DT = 0.01
 
@@ -130,15 +130,16 @@ def test_paper_sim2_retreats_little_and_settles_before_it_stops():
     assert summary["settle_translation_mm"] == pytest.approx(1.00708, abs=1e-5) and summary["settle_rotation_rad"] == 1e-3
     text = "\n".join(summary_lines(summary, None))
     assert f"time to converge {t:.2f} s (pose within 1.01 mm / 1 mrad from then on)" in text
-    assert "| time to converge (s) | " + f"{t:.2f}" + " |" in side_by_side([summary])
-    assert f"| {summary['retreat_mm']:.3g} | {t:.2f} |" in comparison_table([(summary, None)])
+    assert list(table_row(side_by_side([summary]), "time to converge (s)").values()) == [f"{t:.2f}"]
+    row = markdown_table(comparison_table([(summary, None)]))[0]
+    assert (row["retreat (mm)"], row["time to converge (s)"]) == (f"{summary['retreat_mm']:.3g}", f"{t:.2f}")
 
 
 def test_a_run_that_never_settles_shows_a_dash():
     run = _errors("panda-qp", np.full(10, 1.0))
     summary = summarize_like(run)
     assert summary["time_to_converge_s"] is None
-    assert "| time to converge (s) | – |" in side_by_side([summary])
+    assert list(table_row(side_by_side([summary]), "time to converge (s)").values()) == ["–"]
 
 
 def summarize_like(run):
@@ -203,7 +204,7 @@ def test_a_noise_free_run_prints_no_steady_state_and_no_report_time_it_never_rea
     assert summary["steady"] is None and summary["at_report_time"] is None and summary["time_s"] < 22.0
     text = "\n".join(summary_lines(summary, None))
     assert "steady state" not in text and "at t = 22" not in text
-    assert "| – |" in comparison_table([(summary, None)])
+    assert markdown_table(comparison_table([(summary, None)]))[0]["at 22 s: |x|, |y|, |z| mm"] == "–"
 
 
 def test_a_noisy_run_prints_the_steady_state_it_is_judged_on():

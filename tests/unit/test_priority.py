@@ -161,6 +161,7 @@ def test_a_number_is_a_fixed_gain_and_the_paper_experiments_keep_theirs():
     assert adaptive.scenario.controller.gain == AdaptiveGain(3.0, 0.5, 20.0, 0.1)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("law", ["qp", "pseudo-inverse"])
 def test_adaptive_gain_shortens_convergence(law):
     fixed = _ablation_run(2, "rule", law=law, gain=0.3)

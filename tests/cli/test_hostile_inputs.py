@@ -19,6 +19,8 @@ from zoomvs.simulation import simulate
 
 from hostile import refused, snapshot, zoomvs
 
+pytestmark = pytest.mark.slow  # each input runs the zoomvs command in a subprocess
+
 LATIN1 = "# caf\xe9\n".encode("latin-1")  #: a byte sequence that is not UTF-8
 
 #: id -> (files to write: name -> TOML text, the command's arguments, the message expected)

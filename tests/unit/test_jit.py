@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import numba
+import pytest
 
 from zoomvs import jit
 
@@ -56,6 +57,7 @@ def test_kernels_cache_outside_the_package():
         assert not jit.KERNEL_CACHE.is_relative_to(folder)
 
 
+@pytest.mark.slow
 def test_a_run_writes_no_file_inside_the_package(tmp_path):
     """A simulated run in a fresh cache folder compiles its kernels there and writes nothing in the package."""
     before = {p for d in jit.source_dirs() for p in d.rglob("*") if "__pycache__" in p.parts and p.suffix != ".pyc"}

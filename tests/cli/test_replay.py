@@ -29,6 +29,8 @@ from PIL import Image
 from zoomvs import files
 from zoomvs.cli import main
 from zoomvs.replay import baseline_logs, frame_indices, record_runs, scene_commands
+
+pytestmark = pytest.mark.slow  # whole runs, and the page in a headless browser
 from zoomvs.report import COLORS
 from zoomvs.runlog import load_run
 

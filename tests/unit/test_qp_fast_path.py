@@ -421,6 +421,7 @@ def test_the_task_kernels_are_the_plain_forms_on_the_controllers_inputs(name):
         assert np.allclose(c, c_plain, rtol=0, atol=1e-12 * np.abs(c_plain).max())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["panda-qp-lens-limit", "panda-qp-joint-limit", "ur5-qp-joint-limit"])
 def test_the_decoupled_stage_two_is_the_plain_step_on_a_replayed_run(name):
     """The controller's inputs of a recorded run (joint positions, focal length and depth estimate of every
