@@ -8,27 +8,38 @@ found by name; any other file is found by path.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
-from .camera import ZoomCamera
 from . import catalog
 from .arm import ArmPlant
-from .control import (AdaptiveGain, DampingTask, FeatureTask, FixedGain, JointLimits, LensLimits,
-                      PseudoInverseController, QPController,
-                      VisibilityBarrier, ZoomTask, check_solvers)
+from .camera import ZoomCamera
+from .control import (
+    AdaptiveGain,
+    DampingTask,
+    FeatureTask,
+    FixedGain,
+    JointLimits,
+    LensLimits,
+    PseudoInverseController,
+    QPController,
+    VisibilityBarrier,
+    ZoomTask,
+    check_solvers,
+)
 from .control.gain import gain_setting
-from .plant import FreeCameraPlant
-from .robot import Robot, load_robot, solve_ik
 from .depth import ESTIMATOR_NAMES, make_estimator
 from .errors import ConfigError, DepthInitializationError, GeometryError
-from .sensing import BETWEEN_FRAMES, Sensing, latency_in_frames
-from .schema import REQUIRED, boolean, choice, integer, number, string, string_list, validate, vector
 from .geometry import points_in_frame, pose, rotation_from_rotvec
+from .plant import FreeCameraPlant
+from .robot import Robot, load_robot, solve_ik
 from .scenario import Scenario, Tolerances
+from .schema import REQUIRED, boolean, choice, integer, number, string, string_list, validate, vector
+from .sensing import BETWEEN_FRAMES, Sensing, latency_in_frames
 from .spaces import SPACE_NAMES, ThreePointSpace, affine_weight, make_space
 from .zoom import ZOOM_NAMES, Margins, ZoomRule, make_zoom
 
@@ -110,7 +121,8 @@ SCHEMA: dict[str, dict[str, tuple[Callable[[Any, str], Any], Any]]] = {
                    "feature_weight": (number(positive=True), 1.0),
                    "zoom_reference": (choice(("rule", "resolution")), "rule"),
                    "zoom_weight": (number(non_negative=True), 1e-4), "damping": (number(positive=True), 1e-6),
-                   "damping_zoom": (number(positive=True), 1e-6), "damping_null": (number(non_negative=True), 1e-2), "visibility": (boolean, True),
+                   "damping_zoom": (number(positive=True), 1e-6), "damping_null": (number(non_negative=True), 1e-2),
+                   "visibility": (boolean, True),
                    "visibility_alpha": (number(positive=True), 5.0),
                    "visibility_buffer": (number(non_negative=True), 1.0), "slack_penalty": (number(positive=True), 1e2),
                    "joint_limits": (boolean, True), "joint_limit_gain": (number(positive=True), 0.5),
@@ -392,7 +404,7 @@ def load_experiment(name_or_path: str, controller: str | None = None,
         sensing=_sensing(cfg, run["dt"], path), camera_model=camera_model,
         f_rate_max=f_rate_max)
     try:
-        scenario.steps
+        _ = scenario.steps  # raises ConfigError when t_max / dt asks for too many control steps
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
     paper = cfg["paper"] if cfg["paper"]["label"] else None

@@ -9,7 +9,6 @@ from .geometry import points_in_frame, pose_error
 from .runlog import Run
 from .simulation import steady_error
 
-
 #: rad (or m): a joint this far past a limit is outside it; a QP that stops a joint on its bound leaves
 #: round-off of about 1e-17 there
 JOINT_LIMIT_TOLERANCE = 1e-9
@@ -153,7 +152,7 @@ def summarize(run: Run) -> dict:
         "wall_time_s": run.wall_time,
         "final": _pose_figures(run, k_last),
         "steady": dict(zip(("translation_mm", "rotation_rad"), np.multiply(  # what a noisy run is judged on
-            steady_error(log, sc.X_goal, sc.tolerances.steady_window, sc.dt), (1e3, 1.0)).tolist()))
+            steady_error(log, sc.X_goal, sc.tolerances.steady_window, sc.dt), (1e3, 1.0)).tolist(), strict=True))
         if sc.sensing.noisy else None,
         "steady_window_s": sc.tolerances.steady_window,
         "retreat_mm": retreat(run),

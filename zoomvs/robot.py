@@ -74,7 +74,8 @@ class Robot:
         bad = np.flatnonzero((q < self.q_min) | (q > self.q_max))
         if len(bad):
             names = [self.model.names[int(i) + 1] for i in bad]
-            detail = ", ".join(f"{n} = {q[i]:.4g} not in [{self.q_min[i]:.4g}, {self.q_max[i]:.4g}]" for n, i in zip(names, bad))
+            detail = ", ".join(f"{n} = {q[i]:.4g} not in [{self.q_min[i]:.4g}, {self.q_max[i]:.4g}]"
+                               for n, i in zip(names, bad, strict=True))
             raise ConfigError(f"{what} is outside the joint limits: {detail}")
         return q
 
@@ -147,7 +148,8 @@ def load_robot(name_or_path: str) -> Robot:
     locked = cfg["model"]["locked_joints"]
     unknown = [j for j in locked if j not in joint_names]
     if unknown:
-        raise ConfigError(f"{path}: model.locked_joints: no joint {', '.join(map(repr, unknown))} in the model; joints: {', '.join(joint_names)}")
+        raise ConfigError(f"{path}: model.locked_joints: no joint {', '.join(map(repr, unknown))} in the model; "
+                          f"joints: {', '.join(joint_names)}")
     model = pin.buildReducedModel(full, [full.getJointId(j) for j in locked], q_ref) if locked else full
 
     cam_cfg = cfg["camera"]

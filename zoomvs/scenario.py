@@ -7,8 +7,9 @@ the servo (:meth:`~zoomvs.servo.Servo.from_scenario`) and the run log read it.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 

@@ -49,7 +49,7 @@ class Sensing:
             raise ConfigError(f"{where}: sensing.camera_rate_hz = {self.camera_rate:g} must be in (0, {1.0 / dt:g}] "
                               f"Hz: the camera cannot be faster than the control rate 1/dt")
 
-    def sensor(self, dt: float) -> "Sensor":
+    def sensor(self, dt: float) -> Sensor:
         """A fresh sensor for one run (its own generator, from ``seed``)."""
         return Sensor(self, dt, np.random.default_rng(self.seed))
 

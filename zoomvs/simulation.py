@@ -10,18 +10,18 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Callable
 
 import numpy as np
 import pinocchio as pin
-from .jit import njit
 from scipy.linalg import lapack
 
 from .control import QPError, StepInput
 from .errors import GeometryError, TargetLost
 from .geometry import points_in_frame, pose_error
+from .jit import njit
 from .perception import Observation
 from .plant import Plant
 from .runlog import Run, RunLog
@@ -56,7 +56,7 @@ class RemainingMotion:
     reducible: float = 1.0  #: ‖P s̃‖ / ‖s̃‖, P the projector on Ĵ's range: the part of s̃ some camera motion reduces
 
     @classmethod
-    def of(cls, J: np.ndarray, s_tilde: np.ndarray, tol: Tolerances) -> "RemainingMotion":
+    def of(cls, J: np.ndarray, s_tilde: np.ndarray, tol: Tolerances) -> RemainingMotion:
         """Δx̂ of the feature Jacobian J at the error s̃: :meth:`plain` in one compiled pass
         (:func:`remaining_motion`)."""
         try:
@@ -65,7 +65,7 @@ class RemainingMotion:
             return cls.plain(J, s_tilde, tol)
 
     @classmethod
-    def plain(cls, J: np.ndarray, s_tilde: np.ndarray, tol: Tolerances) -> "RemainingMotion":
+    def plain(cls, J: np.ndarray, s_tilde: np.ndarray, tol: Tolerances) -> RemainingMotion:
         J_T = J * _tolerance_scale(tol.translation, tol.rotation)
         U, S, Vt, info = lapack.dgesdd(J_T, full_matrices=len(J_T) < 6)
         if info != 0:  # the divide-and-conquer SVD did not converge (never seen): the QR-iteration driver

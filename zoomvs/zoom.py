@@ -11,7 +11,6 @@ from dataclasses import dataclass, field
 
 from .errors import ConfigError
 
-
 #: the margin δ while a target point is out of view: not measured, so its border distance is negative
 #: and of unknown size
 UNSEEN = -math.inf
