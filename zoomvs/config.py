@@ -206,6 +206,7 @@ def _camera(cfg: dict, raw: dict, robot: Robot | None, path: Path) -> tuple[Zoom
     robot's camera with the keys the experiment's [camera] gives overriding it."""
     cam = cfg["camera"]
     given = raw.get("camera", {})
+    values: dict[str, Any]  # ZoomCamera's keyword arguments
     if robot is not None:
         base = robot.camera
         values = {"ku": base.ku, "kv": base.kv, "u0": base.u0, "v0": base.v0, "theta": base.theta,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import TypedDict
+
 import numpy as np
 import pinocchio as pin
 
@@ -35,12 +37,18 @@ def points_in_frame(X_WC: np.ndarray, points_W: np.ndarray) -> np.ndarray:
     return (points_W - X_WC[:3, 3]).dot(X_WC[:3, :3])
 
 
-def pose_error(X_WC: np.ndarray, X_WCgoal: np.ndarray) -> dict[str, float | np.ndarray]:
-    """Error of the camera pose C relative to the goal C*, expressed in the goal frame.
+class PoseError(TypedDict):
+    """The error of a camera pose C relative to the goal C*, in the goal frame (:func:`pose_error`)."""
 
-    Returns ``translation`` (3, m), ``yaw`` (rad, rotation about the goal optical axis, wrapped to
-    (−π, π]), ``tilt`` (rad, angle between the two optical axes) and ``angle`` (rad, total rotation).
-    """
+    translation: np.ndarray  #: (3,) m
+    yaw: float  #: rad, rotation about the goal optical axis, wrapped to (−π, π]
+    tilt: float  #: rad, angle between the two optical axes
+    angle: float  #: rad, total rotation
+
+
+def pose_error(X_WC: np.ndarray, X_WCgoal: np.ndarray) -> PoseError:
+    """Error of the camera pose C relative to the goal C*, expressed in the goal frame: ``translation``,
+    ``yaw``, ``tilt`` and ``angle`` (see :class:`PoseError`)."""
     X = np.linalg.solve(X_WCgoal, X_WC)
     R = X[:3, :3]
     yaw = float(np.arctan2(R[1, 0] - R[0, 1], R[0, 0] + R[1, 1]))

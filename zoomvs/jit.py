@@ -86,7 +86,8 @@ class _CompileNotice(event.Listener):
 
 KERNEL_CACHE = cache_dir()  #: None where no cache folder can be written: the kernels then compile in every process
 if KERNEL_CACHE is not None:
-    numba.config.CACHE_DIR = str(KERNEL_CACHE)
+    # numba/core/config.py sets its settings through globals() at import: its type information has none
+    numba.config.CACHE_DIR = str(KERNEL_CACHE)  # type: ignore[attr-defined]
 event.register("numba:compile", _CompileNotice())
 
 

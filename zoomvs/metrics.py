@@ -124,6 +124,7 @@ def summarize(run: Run) -> dict:
     cam = sc.camera
     p = log.p
     outside = ~cam.inside(p)
+    any_outside = np.asarray(outside.any(axis=1))  # (k,): a point is outside the image at step k
     delta_min = sc.zoom.margins.delta_min
     k_report = int(round(sc.report_time / sc.dt))
     depth_err = np.abs(1.0 / log.eps_hat[-1] - 1.0 / log.eps_true[-1]) * 1e3
@@ -163,8 +164,8 @@ def summarize(run: Run) -> dict:
         "at_report_time": _pose_figures(run, k_report) if k_report <= k_last else None,
         "report_time_s": sc.report_time,
         "min_delta_px": float(log.delta.min()),
-        "time_outside_image_s": float(outside.any(axis=1).sum() * sc.dt),
-        "time_lost_s": _time_lost(outside.any(axis=1), sc.dt),
+        "time_outside_image_s": float(any_outside.sum() * sc.dt),
+        "time_lost_s": _time_lost(any_outside, sc.dt),
         "points_outside_at_start": int(outside[0].sum()),
         "time_outside_margin_s": float((log.delta < delta_min).sum() * sc.dt),
         "first_step_inside_margin": int(np.argmax(log.delta >= delta_min)) if (log.delta >= delta_min).any() else None,

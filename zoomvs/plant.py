@@ -5,12 +5,15 @@ period; its lens stops at the ends of its range."""
 from __future__ import annotations
 
 import math
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol, TypeGuard
 
 import numpy as np
 
 from .errors import ConfigError
 from .geometry import integrate_body_twist
+
+if TYPE_CHECKING:
+    import pinocchio as pin
 
 #: commanded camera-twist components (v_x, v_y, v_z, ω_x, ω_y, ω_z) of each free-camera mode
 FREE_CAMERA_DOFS = {4: (0, 1, 2, 5), 6: (0, 1, 2, 3, 4, 5)}
@@ -29,6 +32,19 @@ class Plant(Protocol):
 
     def step(self, qdot: np.ndarray, f_next: float, dt: float) -> None:
         """Apply q̇ for dt and drive the lens to f_next, clipped to its range."""
+
+
+class JointPlant(Plant, Protocol):
+    """A plant moved through joints (an arm: :class:`~zoomvs.arm.ArmPlant`): its joint positions q, on
+    the Pinocchio model that integrates and differentiates them."""
+
+    q: np.ndarray
+    model: pin.Model
+
+
+def has_joints(plant: Plant) -> TypeGuard[JointPlant]:
+    """Whether ``plant`` is moved through joints (it has joint positions q)."""
+    return getattr(plant, "q", None) is not None
 
 
 def lens_stop(f: float, f_range: tuple[float, float]) -> float:

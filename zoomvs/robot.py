@@ -12,6 +12,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -19,11 +20,11 @@ import pinocchio as pin
 from . import catalog
 from .camera import ZoomCamera
 from .errors import ConfigError
-from .schema import REQUIRED, choice, number, string, string_list, validate, vector
+from .schema import REQUIRED, Check, choice, number, string, string_list, validate, vector
 
 CAMERA_FRAME = "zoomvs_camera"
 
-SCHEMA = {
+SCHEMA: dict[str, dict[str, tuple[Check, Any]]] = {
     "": {"description": (string, "")},
     "model": {"source": (choice(("example-robot-data", "urdf")), REQUIRED), "name": (string, None),
               "urdf": (string, None), "package_dirs": (string_list, []), "locked_joints": (string_list, []),

@@ -23,12 +23,12 @@ from .errors import GeometryError, TargetLost
 from .geometry import points_in_frame, pose_error
 from .jit import njit
 from .perception import Observation
-from .plant import Plant
+from .plant import Plant, has_joints
 from .runlog import Run, RunLog
 from .scenario import Scenario, Tolerances
 from .servo import Servo, ServoState
 from .servo import step_input as servo_input
-from .spaces import linearize
+from .spaces import FeatureSpace, linearize
 
 LOG_CHUNK = 4096  #: steps of run log allocated at first; the log doubles when full
 
@@ -152,9 +152,9 @@ def simulate(sc: Scenario, on_step: Callable[[int, Plant, np.ndarray], None] | N
     plant = sc.make_plant()
     servo = Servo.from_scenario(sc, plant.camera_jacobian() if sc.robot is None else None)
     sensor = sc.sensing.sensor(dt)
-    arm = getattr(plant, "q", None) is not None
+    arm = plant if has_joints(plant) else None  # its joint positions and velocities are logged
     steps = sc.steps
-    log = RunLog.allocate(min(steps, LOG_CHUNK), n, len(servo.s_star), len(plant.q) if arm else 0, plant.nv)
+    log = RunLog.allocate(min(steps, LOG_CHUNK), n, len(servo.s_star), len(arm.q) if arm is not None else 0, plant.nv)
     # under noise ‖s̃‖ has a floor: the run goes to its time limit, then its steady state is judged
     judge = None if sc.sensing.noisy else StopTest(sc, steps)
     outcome, message = "timeout", f"time limit {sc.t_max:g} s reached"
@@ -163,14 +163,14 @@ def simulate(sc: Scenario, on_step: Callable[[int, Plant, np.ndarray], None] | N
     for k in range(steps):
         if k == log.capacity:
             log = log.grown(min(steps, 2 * k))
-        q = plant.q if arm else None
+        q = arm.q if arm is not None else None
         try:
             p_true, eps_true, delta = true_image(sc, plant)
         except GeometryError as exc:
             outcome, message = "behind-camera", f"t = {k * dt:.2f} s: {exc}"
             break
         log.record(k, t=k * dt, X_WC=plant.X_WC, f=plant.f, p=p_true[:, :2], eps_true=eps_true, delta=delta)
-        if arm:
+        if arm is not None:
             log.q[k] = q
         f_read = sensor.read_focal_length(plant.f)
         frame = sensor.deliver(k, p_true, eps_true, f_read, None if delta >= 0 else sc.camera.inside(p_true))
@@ -193,6 +193,7 @@ def simulate(sc: Scenario, on_step: Callable[[int, Plant, np.ndarray], None] | N
                 judge.restart()
         else:
             state = servo.state
+            assert state is not None, "a step that servoed (not a wait) leaves its state"
             inp = state.input
             descent = inp.J_s.T.dot(inp.s_tilde)  # Ĵᵀ s̃ of the task
             gradient = math.sqrt(descent.dot(descent))
@@ -208,8 +209,8 @@ def simulate(sc: Scenario, on_step: Callable[[int, Plant, np.ndarray], None] | N
                 on_step(k, plant, p_true)
         # the lens is driven to the encoder reading f̂ + ḟ dt, which is the true f = (f̂ + ḟ dt) / c_f
         plant.step(cmd.qdot, (f_read + cmd.f_rate * dt) / sc.sensing.f_scale, dt)
-        if arm:  # what the arm did (a torque plant lags its command)
-            log.v[k] = pin.difference(plant.model, q, plant.q) / dt
+        if arm is not None:  # what the arm did (a torque plant lags its command)
+            log.v[k] = pin.difference(arm.model, q, arm.q) / dt
             log.twist[k] = J_cam.dot(log.v[k])
     wall = time.perf_counter() - start
     last = k if outcome in ("behind-camera", "solver-failure") else k + 1  # step k was not logged
@@ -233,7 +234,8 @@ class StopTest:
         # Ĵ⁺s̃ is sampled 50 times per stall window until ‖s̃‖ < tol.features, then every step
         self.stride = max(1, self.window // 50)
         self.reducible = 1.0  # of the latest Ĵ⁺s̃ evaluation
-        self.space, self.k_view = sc.space, 0  # the features judged, and the step they began
+        self.space: FeatureSpace | None = sc.space  # the features judged (None after a wait)
+        self.k_view = 0  # the step they began
 
     def restart(self) -> None:
         """The servo waited: the tests start afresh at its next step."""

@@ -61,6 +61,7 @@ class ZoomRule:
         if delta < self.margins.delta_min:
             return -self.rho_out
         if f_home is not None:
+            assert f is not None, "the return to f_home needs the focal length f"
             return self.rho_home * math.log(f_home / f)
         if delta > self.margins.delta_max:
             return self.rho_in

@@ -40,10 +40,17 @@ def restrict(space: FeatureSpace, visible: np.ndarray, p_star: np.ndarray, p: np
                            affine_gate=space.affine_gate)
     if isinstance(space, PixelSpace):
         return PixelSpace()
+    assert isinstance(space, ThreePointSpace), f"no visible-subset rule for the {space.name} space"
     position = {int(point): i for i, point in enumerate(visible)}
+
+    def rows(triple: tuple[int, ...]) -> tuple[int, int, int]:
+        """A triple of target indices as indices into the visible points."""
+        a, b, c = triple
+        return position[a], position[b], position[c]
+
     kept = next((refs for refs in (current, space.references) if refs and all(r in position for r in refs)), None)
     if kept is not None:
-        references = tuple(position[r] for r in kept)
+        references = rows(kept)
     else:
         def worst(triple: tuple[int, ...]) -> float:
             rows = list(triple)
@@ -53,6 +60,6 @@ def restrict(space: FeatureSpace, visible: np.ndarray, p_star: np.ndarray, p: np
         if not worst(best) <= space.max_condition:
             raise GeometryError(f"three-point space: no visible triple of points is well conditioned "
                                 f"(best condition number {worst(best):.3g} > {space.max_condition:g})")
-        references = tuple(position[r] for r in best)
+        references = rows(best)
     return ThreePointSpace(references, with_angle=space.with_angle, max_condition=space.max_condition,
                            angle_weight=space.angle_weight)
