@@ -137,22 +137,9 @@ def test_the_remaining_motion_is_the_twist_to_the_goal_in_tolerance_units():
     np.testing.assert_allclose(np.abs(blind.null_space), [[0, 0, 0, 0, 0, 1]], atol=1e-12)
 
 
-def test_the_compiled_remaining_motion_is_the_plain_one():
-    """RemainingMotion.of's kernel against its plain form on random Jacobians (fewer and more features than
-    DOF, scales over five decades, near-null and null columns, a zero error): the same SVD, Δx̂ to 1e-12."""
-    rng, tol = np.random.default_rng(0), Tolerances()
-    for i in range(1000):
-        m = (3, 4, 6, 8, 12)[i % 5]
-        J = rng.normal(size=(m, 6)) * 10.0 ** rng.uniform(-2, 3)
-        J[:, rng.integers(6)] *= 1e-12 if i % 4 == 0 else 1.0
-        J[:, 5] *= i % 7 != 0
-        s_tilde = rng.normal(size=m) * (i % 50 != 0)
-        fast, plain = RemainingMotion.of(J, s_tilde, tol), RemainingMotion.plain(J, s_tilde, tol)
-        assert np.array_equal(fast.singular_values, plain.singular_values) and np.array_equal(fast.Vt, plain.Vt)
-        assert np.abs(fast.dx - plain.dx).max() <= 1e-12 * max(np.abs(plain.dx).max(), 1e-300)
-        assert fast.reducible == pytest.approx(plain.reducible, abs=1e-12)
-    with pytest.raises(np.linalg.LinAlgError, match="SVD of the feature Jacobian"):  # the plain form's error
-        RemainingMotion.of(np.full((6, 6), np.nan), np.ones(6), tol)
+def test_a_jacobian_that_is_not_finite_is_an_error_of_the_remaining_motion():
+    with pytest.raises(np.linalg.LinAlgError, match=r"^SVD of the feature Jacobian did not converge \(LAPACK info"):
+        RemainingMotion.of(np.full((6, 6), np.nan), np.ones(6), Tolerances())
 
 
 class WeakDirectionOnly:

@@ -16,7 +16,6 @@ from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 import pinocchio as pin
-from numba import njit
 from scipy.linalg import lapack
 
 from .camera import ZoomCamera
@@ -114,15 +113,12 @@ class RemainingMotion:
 
     @classmethod
     def of(cls, J: np.ndarray, s_tilde: np.ndarray, tol: Tolerances) -> "RemainingMotion":
-        """Δx̂ of the feature Jacobian J at the error s̃: :meth:`plain` in one compiled pass
-        (:func:`remaining_motion`)."""
-        try:
-            return cls(*remaining_motion(J * _tolerance_scale(tol.translation, tol.rotation), s_tilde))
-        except np.linalg.LinAlgError:  # the divide-and-conquer SVD did not converge (never seen), or J is not finite
-            return cls.plain(J, s_tilde, tol)
-
-    @classmethod
-    def plain(cls, J: np.ndarray, s_tilde: np.ndarray, tol: Tolerances) -> "RemainingMotion":
+        """Δx̂ of the feature Jacobian J at the error s̃: J_T = U S Vt (LAPACK's divide-and-conquer SVD, its
+        QR-iteration driver if that does not converge), k singular values above :data:`NULL_SPACE_RCOND` of
+        the largest, c = U_kᵀ s̃, Δx̂ = −V_k S_k⁻¹ c and reducible = ‖c‖ / ‖s̃‖. Raises np.linalg.LinAlgError if
+        neither SVD converges (J not finite). Called from Python, not compiled: the stop test evaluates it at
+        every tenth step or so, and a kernel, ≈ 10 µs faster a call (≈ 1 µs a step), took 4 s to compile
+        (numba's np.linalg.svd) on a run's first call."""
         J_T = J * _tolerance_scale(tol.translation, tol.rotation)
         U, S, Vt, info = lapack.dgesdd(J_T, full_matrices=len(J_T) < 6)
         if info != 0:  # the divide-and-conquer SVD did not converge (never seen): the QR-iteration driver
@@ -146,29 +142,6 @@ class RemainingMotion:
         """(k, 6): an orthonormal basis (rows) of Ĵ_T's numerical null space, in tolerance units."""
         S = self.singular_values
         return self.Vt[~(S > NULL_SPACE_RCOND * S[0])] if S[0] > 0 else self.Vt
-
-
-@njit(cache=True)
-def remaining_motion(J_T: np.ndarray, s_tilde: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """(Δx̂, singular values, Vt, reducible) of :class:`RemainingMotion` from the scaled Jacobian J_T (m×6)
-    and s̃: J_T = U S Vt (LAPACK's divide-and-conquer SVD, as the plain form), k singular values above
-    :data:`NULL_SPACE_RCOND` of the largest, c = U_kᵀ s̃, Δx̂ = −V_k S_k⁻¹ c and reducible = ‖c‖ / ‖s̃‖. Raises
-    np.linalg.LinAlgError if the SVD does not converge or J_T is not finite."""
-    m = J_T.shape[0]
-    U, S_m, Vt = np.linalg.svd(J_T, full_matrices=m < 6)
-    S = np.zeros(6)
-    S[:len(S_m)] = S_m  # fewer features than DOF: the missing singular values are zero
-    k = 0
-    while k < 6 and S[k] > NULL_SPACE_RCOND * S[0]:
-        k += 1
-    c, dx = np.zeros(k), np.zeros(6)
-    for j in range(k):
-        for i in range(m):
-            c[j] += s_tilde[i] * U[i, j]
-        for col in range(6):
-            dx[col] -= c[j] / S[j] * Vt[j, col]
-    norm, reducible = math.sqrt(s_tilde.dot(s_tilde)), math.sqrt(c.dot(c))
-    return dx, S, Vt, reducible / norm if norm > 0 else 1.0
 
 
 @dataclass
