@@ -1,8 +1,11 @@
-"""Small dense linear algebra for the compiled fast paths: Householder QR, the null direction it gives,
+"""Small dense linear algebra for the compiled fast paths: the matrix product, a Cholesky solve (the QP's
+null-space damping and the adaptive depth law's implicit step), Householder QR, the null direction it gives,
 and a certified lower bound on a matrix's singular-value ratio, with the rank cut they are held to
 (the SVD's, as :func:`.pseudo_inverse.least_squares` and :meth:`.qp.QPController.second_stage` apply it)."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numba import njit
@@ -24,6 +27,31 @@ def product(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
             for k in range(A.shape[1]):
                 t += A[i, k] * B[k, j]
             out[i, j] = t
+
+
+@njit(cache=True)
+def cholesky_solve(A: np.ndarray, B: np.ndarray) -> None:
+    """B ← A⁻¹ B in place for A (n × n) symmetric positive definite and B (n × k): A = L Lᵀ column by column
+    (Cholesky–Crout, reading A's lower triangle and overwriting it with L), then L Y = B and Lᵀ X = Y for
+    each column of B."""
+    n = A.shape[0]
+    for j in range(n):
+        for i in range(j, n):
+            a = A[i, j]
+            for k in range(j):
+                a -= A[i, k] * A[j, k]
+            A[i, j] = math.sqrt(a) if i == j else a / A[j, j]
+    for col in range(B.shape[1]):
+        for i in range(n):  # L y = b
+            t = B[i, col]
+            for k in range(i):
+                t -= A[i, k] * B[k, col]
+            B[i, col] = t / A[i, i]
+        for i in range(n - 1, -1, -1):  # Lᵀ x = y
+            t = B[i, col]
+            for k in range(i + 1, n):
+                t -= A[k, i] * B[k, col]
+            B[i, col] = t / A[i, i]
 
 
 @njit(cache=True)

@@ -112,7 +112,11 @@ def _decoupled_stage(J: np.ndarray, Js: np.ndarray, s_f: np.ndarray, f: float, H
                 B2 += A[i, j] * A[i, j]
         if not 6.0 * zoom2 <= ROUNDING ** 2 * B2:
             return False
-    Vc, Rc = householder(J.T)
+    Jt = np.empty((nv, 6))  # J_camᵀ, C-ordered as every caller of householder passes its matrix
+    for i in range(nv):
+        for j in range(6):
+            Jt[i, j] = J[j, i]
+    Vc, Rc = householder(Jt)
     if not ratio_bound(Rc) * ratio_bound(householder(Js)[1]) >= MARGIN * RANK_TOLERANCE:
         return False
     g = np.empty(nz)  # the gradient at x₁* over (q̇, ζ)
@@ -173,15 +177,9 @@ def _decoupled_stage(J: np.ndarray, Js: np.ndarray, s_f: np.ndarray, f: float, H
 
 
 @njit(cache=True)
-def _on_bound(v: float, lb: float, ub: float) -> bool:
-    """|v − lb| or |v − ub| ≤ 1e-9 (1 + |bound|)."""
-    return abs(v - lb) <= 1e-9 * (1.0 + abs(lb)) or abs(v - ub) <= 1e-9 * (1.0 + abs(ub))
-
-
-@njit(cache=True)
 def _active(x: np.ndarray, G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.ndarray, nv: int) -> tuple[int, int, bool]:
-    """(rows of G x ≤ h active at x: h − G x < 1e-7 (1 + |h|); joints x_i, i < nv, on a bound
-    (:func:`_on_bound`); whether ζ = x_nv is on one)."""
+    """(rows of G x ≤ h active at x: h − G x < 1e-7 (1 + |h|); joints x_i, i < nv, on a bound:
+    |x_i − lb_i| or |x_i − ub_i| ≤ 1e-9 (1 + |bound|); whether ζ = x_nv is on one)."""
     active = 0
     for r in range(G.shape[0]):
         slack = h[r]
@@ -189,10 +187,14 @@ def _active(x: np.ndarray, G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.
             slack -= G[r, i] * x[i]
         if slack < 1e-7 * (1.0 + abs(h[r])):
             active += 1
-    joints = 0
-    for i in range(nv):
-        joints += _on_bound(x[i], lb[i], ub[i])
-    return active, joints, _on_bound(x[nv], lb[nv], ub[nv])
+    joints, zoom = 0, False
+    for i in range(nv + 1):
+        on = abs(x[i] - lb[i]) <= 1e-9 * (1.0 + abs(lb[i])) or abs(x[i] - ub[i]) <= 1e-9 * (1.0 + abs(ub[i]))
+        if i < nv:
+            joints += on
+        else:
+            zoom = on
+    return active, joints, zoom
 
 
 @dataclass

@@ -14,7 +14,7 @@ from ..errors import ConfigError
 from .base import StepInput
 from .gain import as_gain
 from .layout import Layout
-from .linalg import product
+from .linalg import cholesky_solve, product
 
 _SINGULARITY_DAMPING = 1e-9  #: ε added to the diagonal of J_cam J_camᵀ
 
@@ -122,45 +122,27 @@ class DampingTask:
 
 @njit(cache=True)
 def _damping(H: np.ndarray, J: np.ndarray, mu: float, mu_zoom: float, mu_null: float) -> None:
-    """H += diag(μ 1_nv, μ_f, 0 …) + μ_N N over x = [q̇, ζ, (σ)] in place (J = J_cam, r × nv): μ_N N as
-    μ_N I less :func:`_null_space_damping`'s term where the joints have a null space (nv > r), none else."""
+    """H += diag(μ 1_nv, μ_f, 0 …) + μ_N N over x = [q̇, ζ, (σ)] in place (J = J_cam, r × nv): μ_N N as μ_N I
+    less μ_N Jᵀ (J Jᵀ + ε I)⁻¹ J where the joints have a null space (nv > r), none else; ε =
+    ``_SINGULARITY_DAMPING`` keeps the solve defined at singularities. (J Jᵀ + ε I) X = J by Cholesky
+    (:func:`.linalg.cholesky_solve`)."""
     r, nv = J.shape
     null = mu_null > 0 and nv > r
     for i in range(nv):
         H[i, i] += mu + mu_null if null else mu
     H[nv, nv] += mu_zoom
-    if null:
-        _null_space_damping(H, J, mu_null)
-
-
-@njit(cache=True)
-def _null_space_damping(H: np.ndarray, J: np.ndarray, mu_null: float) -> None:
-    """H[:nv, :nv] −= μ_N Jᵀ (J Jᵀ + ε I)⁻¹ J in place (J r × nv): μ_N N = μ_N (I − Jᵀ (J Jᵀ)⁻¹ J) less its
-    μ_N I; ε = ``_SINGULARITY_DAMPING`` keeps the solve defined at singularities. (J Jᵀ + ε I) X = J by
-    Cholesky, L Lᵀ, and two triangular solves."""
-    r, nv = J.shape
-    L = np.zeros((r, r))
+    if not null:
+        return
+    A = np.empty((r, r))  # J Jᵀ + ε I, its lower triangle
     for i in range(r):
         for j in range(i + 1):
             t = _SINGULARITY_DAMPING if i == j else 0.0
             for k in range(nv):
                 t += J[i, k] * J[j, k]
-            for k in range(j):
-                t -= L[i, k] * L[j, k]
-            L[i, j] = np.sqrt(t) if i == j else t / L[j, j]
+            A[i, j] = t
     X = J.copy()
-    for col in range(nv):
-        for i in range(r):  # L y = J[:, col]
-            t = X[i, col]
-            for k in range(i):
-                t -= L[i, k] * X[k, col]
-            X[i, col] = t / L[i, i]
-        for i in range(r - 1, -1, -1):  # Lᵀ x = y
-            t = X[i, col]
-            for k in range(i + 1, r):
-                t -= L[k, i] * X[k, col]
-            X[i, col] = t / L[i, i]
-    for i in range(nv):
+    cholesky_solve(A, X)
+    for i in range(nv):  # H[:nv, :nv] −= μ_N Jᵀ X
         for j in range(i, nv):
             t = 0.0
             for k in range(r):

@@ -146,9 +146,15 @@ def pixel_jacobians(p: np.ndarray, K: np.ndarray, eps: np.ndarray) -> np.ndarray
 @njit(cache=True)
 def feature_jacobian(p: np.ndarray, K: np.ndarray, eps: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(J_p, D J_p): the stacked pixel Jacobians at ε (:func:`pixel_jacobians`) and the feature Jacobian
-    Ĵ(ε) = D J_p (m×6) of features with pixel sensitivity D = ∂s/∂p (m×2n)."""
+    Ĵ(ε) = D J_p (m×6) of features with pixel sensitivity D = ∂s/∂p (m×2n). The product by loops (numba's
+    ``@`` binds BLAS, which cost a second of a first run's compile and nothing at these sizes)."""
     J_p = pixel_jacobians(p, K, eps)
-    return J_p, D @ J_p
+    J_s = np.zeros((D.shape[0], 6))
+    for a in range(D.shape[0]):
+        for k in range(D.shape[1]):
+            for c in range(6):
+                J_s[a, c] += D[a, k] * J_p[k, c]
+    return J_p, J_s
 
 
 @njit(cache=True)
@@ -156,9 +162,17 @@ def first_order_model(p: np.ndarray, K: np.ndarray, D: np.ndarray,
                       f: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(J_1, d, s_f, J_R) of features with pixel sensitivity D (m×2n) at the pixels p seen with K = K(f)
     (:mod:`zoomvs.spaces.base`): J_1 the pixel Jacobians at unit inverse depth, d = p − c (c = (u0, v0)),
-    s_f = D d / f and J_R = D J_1[:, 3:]."""
-    J_1 = pixel_jacobians(p, K, np.ones(p.shape[0]))
-    d = np.empty(2 * p.shape[0])
-    for i in range(p.shape[0]):
+    s_f = D d / f and J_R = D J_1[:, 3:] (the products by loops, as in :func:`feature_jacobian`)."""
+    n, m = p.shape[0], D.shape[0]
+    J_1 = pixel_jacobians(p, K, np.ones(n))
+    d = np.empty(2 * n)
+    for i in range(n):
         d[2 * i], d[2 * i + 1] = p[i, 0] - K[0, 2], p[i, 1] - K[1, 2]
-    return J_1, d, D @ d / f, D @ np.ascontiguousarray(J_1[:, 3:])
+    s_f, J_R = np.zeros(m), np.zeros((m, 3))
+    for a in range(m):
+        for k in range(2 * n):
+            s_f[a] += D[a, k] * d[k]
+            for c in range(3):
+                J_R[a, c] += D[a, k] * J_1[k, 3 + c]
+        s_f[a] /= f
+    return J_1, d, s_f, J_R

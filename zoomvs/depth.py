@@ -24,6 +24,7 @@ import numpy as np
 from numba import njit
 from scipy.linalg import cholesky, solve_triangular
 
+from .control.linalg import cholesky_solve
 from .errors import ConfigError
 
 
@@ -123,37 +124,26 @@ def implicit_step(W: np.ndarray, s_tilde: np.ndarray, prediction: np.ndarray, ep
 
         (I + dt γ2 W̄ᵀW̄) ε_k = ε_{k−1} + dt W̄ᵀ (γ1 s̃ + γ2 (ṡ_meas − J_R ω))
 
-    (``prediction`` = ṡ_meas − J_R ω − s_f ḟ) by Cholesky, A = L Lᵀ (A is symmetric positive definite)."""
+    (``prediction`` = ṡ_meas − J_R ω − s_f ḟ) by Cholesky (:func:`~zoomvs.control.linalg.cholesky_solve`:
+    the matrix is symmetric positive definite)."""
     m, n = W.shape
-    r = gamma1 * s_tilde + gamma2 * prediction
     A = np.zeros((n, n))
-    b = eps.copy()
+    b = np.empty((n, 1))
+    for i in range(n):
+        b[i, 0] = eps[i]
     for k in range(m):  # A = I + dt γ2 Σ_k w_k w_kᵀ (lower triangle), b = ε + dt Σ_k w_k r_k, w_k row k of W̄
+        r = gamma1 * s_tilde[k] + gamma2 * prediction[k]
         for i in range(n):
-            b[i] += dt * W[k, i] * r[k]
+            b[i, 0] += dt * W[k, i] * r
             for j in range(i + 1):
                 A[i, j] += dt * gamma2 * W[k, i] * W[k, j]
     for i in range(n):
         A[i, i] += 1.0
-    L = np.zeros((n, n))
-    for j in range(n):  # column by column (Cholesky–Crout)
-        for i in range(j, n):
-            a = A[i, j]
-            for k in range(j):
-                a -= L[i, k] * L[j, k]
-            L[i, j] = np.sqrt(a) if i == j else a / L[j, j]
+    cholesky_solve(A, b)
     x = np.empty(n)
-    for i in range(n):  # L y = b
-        y = b[i]
-        for k in range(i):
-            y -= L[i, k] * x[k]
-        x[i] = y / L[i, i]
-    for i in range(n - 1, -1, -1):  # Lᵀ x = y
-        y = x[i]
-        for k in range(i + 1, n):
-            y -= L[k, i] * x[k]
-        x[i] = y / L[i, i]
-    return np.minimum(np.maximum(x, lo), hi)
+    for i in range(n):  # onto [lo, hi] (a NaN stays NaN)
+        x[i] = lo if b[i, 0] < lo else (hi if b[i, 0] > hi else b[i, 0])
+    return x
 
 
 class DepthFilter(DepthEstimator):

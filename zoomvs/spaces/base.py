@@ -15,6 +15,7 @@ depth) and ∂p_i/∂f = d_i / f. So W(v)[:, i] = D_i [−A | d_i] v, J_R = D ·
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
@@ -70,8 +71,11 @@ class FeatureSpace(ABC):
 @njit(cache=True)
 def angle_last_error(s: np.ndarray, s_star: np.ndarray, weight: float) -> np.ndarray:
     """s − s* whose last entry is an angle times ``weight``, wrapped to w·(−π, π]."""
-    e = s - s_star
-    e[-1] = weight * (np.pi - (np.pi - e[-1] / weight) % (2 * np.pi))
+    m = len(s)
+    e = np.empty(m)
+    for i in range(m):
+        e[i] = s[i] - s_star[i]
+    e[m - 1] = weight * (math.pi - (math.pi - e[m - 1] / weight) % (2 * math.pi))
     return e
 
 
