@@ -37,6 +37,20 @@ def _visibility_rows(G: np.ndarray, h: np.ndarray, J_p: np.ndarray, J_cam: np.nd
             h[far] = alpha * (size[c] - delta - p[i, c])
 
 
+def _visibility_rows_reference(G: np.ndarray, h: np.ndarray, J_p: np.ndarray, J_cam: np.ndarray, dp_dlnf: np.ndarray,
+                               p: np.ndarray, delta: float, width: float, height: float, alpha: float) -> None:
+    """The plain form of :func:`_visibility_rows`: ṗ over x = [q̇, ζ, σ] for every point at once, −ṗ on the near
+    sides (h = p − δ) and +ṗ on the far ones (h = (W, H) − δ − p), σ's column −1."""
+    n, nv = len(p), J_cam.shape[1]
+    p_dot = np.zeros((n, 2, nv + 2))
+    p_dot[..., :nv] = J_p.dot(J_cam).reshape(n, 2, nv)
+    p_dot[..., nv] = dp_dlnf.reshape(n, 2)
+    rows = np.stack((-p_dot, p_dot), axis=1)  # (point, near/far side, coordinate, x)
+    rows[..., nv + 1] = -1.0
+    G[:] = rows.reshape(4 * n, nv + 2)
+    h[:] = alpha * np.stack((p[:, :2] - delta, np.array((width, height)) - delta - p[:, :2]), axis=1).ravel()
+
+
 @dataclass(frozen=True)
 class VisibilityBarrier:
     """Keep every point δ_min inside every image side: for h ∈ {u − δ, v − δ, W − δ − u, H − δ − v}
@@ -92,10 +106,10 @@ class JointLimits:
         object.__setattr__(self, "_ceiling", np.array((np.zeros_like(self.v_max), self.v_max)))
 
     def bounds(self, q: np.ndarray, dt: float) -> np.ndarray:
-        """(lb, ub) as the rows of one 2×nv array (the plain form of :func:`_joint_bounds`)."""
-        b = (self.gain / dt) * (self._limits - q)
-        np.maximum(b, self._floor, out=b)  # past a limit: only come back
-        return np.minimum(b, self._ceiling, out=b)
+        """(lb, ub) as the rows of one 2×nv array (:func:`_joint_bounds`)."""
+        box = np.empty((2, len(q)))
+        _joint_bounds(box, q, self._limits, self._floor, self._ceiling, self.gain / dt)
+        return box
 
     def constrain(self, box: np.ndarray, inp: StepInput, lay: Layout) -> None:
         if inp.q is not None:  # a free camera has no joints
@@ -105,11 +119,17 @@ class JointLimits:
 @njit(cache=True)
 def _joint_bounds(box: np.ndarray, q: np.ndarray, limits: np.ndarray, floor: np.ndarray, ceiling: np.ndarray,
                   rate: float) -> None:
-    """box[:, :nv] = min(max(rate (limits − q), floor), ceiling) in place, rows (lb, ub), rate = β/dt:
-    :meth:`JointLimits.bounds` written into the box."""
+    """box[:, :nv] = min(max(rate (limits − q), floor), ceiling) in place, rows (lb, ub), rate = β/dt: past
+    a limit the joint may only come back."""
     for side in range(2):
         for j in range(len(q)):
             box[side, j] = min(max(rate * (limits[side, j] - q[j]), floor[side, j]), ceiling[side, j])
+
+
+def _joint_bounds_reference(box: np.ndarray, q: np.ndarray, limits: np.ndarray, floor: np.ndarray,
+                            ceiling: np.ndarray, rate: float) -> None:
+    """The plain form of :func:`_joint_bounds`."""
+    box[:, :len(q)] = np.minimum(np.maximum(rate * (limits - q), floor), ceiling)
 
 
 @dataclass(frozen=True)
@@ -122,11 +142,10 @@ class LensLimits:
     f_rate_max: float  #: m/s
 
     def bounds(self, f: float, dt: float) -> tuple[float, float]:
-        """(lb, ub) of ζ (the plain form of :func:`_lens_bounds`)."""
-        rate = self.f_rate_max / f
-        lo = max(-rate, math.log(self.f_min / f) / dt)
-        hi = min(rate, math.log(self.f_max / f) / dt)
-        return min(lo, 0.0), max(hi, 0.0)
+        """(lb, ub) of ζ (:func:`_lens_bounds`)."""
+        box = np.empty((2, 1))
+        _lens_bounds(box, 0, f, dt, self.f_min, self.f_max, self.f_rate_max)
+        return float(box[0, 0]), float(box[1, 0])
 
     def constrain(self, box: np.ndarray, inp: StepInput, lay: Layout) -> None:
         _lens_bounds(box, lay.zeta, inp.f, inp.dt, self.f_min, self.f_max, self.f_rate_max)
@@ -135,9 +154,18 @@ class LensLimits:
 @njit(cache=True)
 def _lens_bounds(box: np.ndarray, zeta: int, f: float, dt: float, f_min: float, f_max: float,
                  f_rate_max: float) -> None:
-    """box[:, ζ] = (min(max(−ḟ_max/f, ln(f_min/f)/dt), 0), max(min(ḟ_max/f, ln(f_max/f)/dt), 0)) in place:
-    :meth:`LensLimits.bounds` written into the box."""
+    """box[:, ζ] = (min(max(−ḟ_max/f, ln(f_min/f)/dt), 0), max(min(ḟ_max/f, ln(f_max/f)/dt), 0)) in place
+    (z = 0 stays feasible when f is outside the range)."""
     rate = f_rate_max / f
     lo = max(-rate, math.log(f_min / f) / dt)
     hi = min(rate, math.log(f_max / f) / dt)
     box[0, zeta], box[1, zeta] = min(lo, 0.0), max(hi, 0.0)
+
+
+def _lens_bounds_reference(box: np.ndarray, zeta: int, f: float, dt: float, f_min: float, f_max: float,
+                           f_rate_max: float) -> None:
+    """The plain form of :func:`_lens_bounds`, in Python."""
+    rate = f_rate_max / f
+    lo = max(-rate, math.log(f_min / f) / dt)
+    hi = min(rate, math.log(f_max / f) / dt)
+    box[:, zeta] = min(lo, 0.0), max(hi, 0.0)

@@ -5,10 +5,12 @@ and a certified lower bound on a matrix's singular-value ratio, with the rank cu
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 from numba import njit
+from scipy.linalg import solve_triangular
 
 #: singular values of A below this fraction of the largest are null-space directions (as in least_squares)
 RANK_TOLERANCE = 1e-10
@@ -27,6 +29,11 @@ def product(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
             for k in range(A.shape[1]):
                 t += A[i, k] * B[k, j]
             out[i, j] = t
+
+
+def product_reference(A: np.ndarray, B: np.ndarray, out: np.ndarray) -> None:
+    """The plain form of :func:`product`."""
+    out[:, :B.shape[1]] = A.dot(B)
 
 
 @njit(cache=True)
@@ -52,6 +59,14 @@ def cholesky_solve(A: np.ndarray, B: np.ndarray) -> None:
             for k in range(i + 1, n):
                 t -= A[k, i] * B[k, col]
             B[i, col] = t / A[i, i]
+
+
+def cholesky_solve_reference(A: np.ndarray, B: np.ndarray) -> None:
+    """The plain form of :func:`cholesky_solve`, by LAPACK (its factor from A's lower triangle)."""
+    L = np.linalg.cholesky(A)
+    lower = np.tril_indices(len(A))
+    A[lower] = L[lower]
+    B[:] = solve_triangular(L, solve_triangular(L, B, lower=True), lower=True, trans="T")
 
 
 @njit(cache=True)
@@ -86,6 +101,22 @@ def householder(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return V, R
 
 
+def householder_reference(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The plain form of :func:`householder`: the same reflections, a column at a time in numpy."""
+    rows, r = M.shape
+    V, R = M.astype(float), np.zeros((r, r))
+    for j in range(r):
+        R[:j, j], V[:j, j] = V[:j, j], 0.0
+        v = V[j:, j]  # a view: v_j is written in place
+        norm = np.sqrt(v.dot(v))
+        if norm == 0.0:
+            continue
+        R[j, j] = -norm if v[0] >= 0 else norm
+        v[0] -= R[j, j]
+        V[j:, j + 1:] -= np.outer(v, (2.0 / v.dot(v)) * v.dot(V[j:, j + 1:]))
+    return V, R
+
+
 @njit(cache=True)
 def reflect(V: np.ndarray, j: int, y: np.ndarray) -> None:
     """y ← H_j y in place, H_j = I − 2 v_j v_jᵀ/‖v_j‖² with v_j the column j of :func:`householder`'s V
@@ -101,6 +132,18 @@ def reflect(V: np.ndarray, j: int, y: np.ndarray) -> None:
         y[i] -= t * V[i, j]
 
 
+def _reflection(V: np.ndarray, j: int) -> np.ndarray:
+    """H_j = I − 2 v_j v_jᵀ/‖v_j‖² of :func:`householder`'s V as a matrix (I where v_j is zero)."""
+    v = np.where(np.arange(len(V)) >= j, V[:, j], 0.0)
+    v2 = v.dot(v)
+    return np.eye(len(v)) - (2.0 / v2) * np.outer(v, v) if v2 != 0.0 else np.eye(len(v))
+
+
+def reflect_reference(V: np.ndarray, j: int, y: np.ndarray) -> None:
+    """The plain form of :func:`reflect`: H_j as a matrix."""
+    y[:] = _reflection(V, j).dot(y)
+
+
 @njit(cache=True)
 def last_column(V: np.ndarray, R: np.ndarray) -> np.ndarray:
     """Q e_rows of :func:`householder`'s Q = H_0 ⋯ H_{r−1} (rows × rows): a unit vector, orthogonal to M's
@@ -111,6 +154,11 @@ def last_column(V: np.ndarray, R: np.ndarray) -> np.ndarray:
     for j in range(r - 1, -1, -1):
         reflect(V, j, y)
     return y
+
+
+def last_column_reference(V: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """The plain form of :func:`last_column`: Q = H_0 ⋯ H_{r−1} as a product of matrices, its last column."""
+    return functools.reduce(np.dot, [_reflection(V, j) for j in range(V.shape[1])], np.eye(len(V)))[:, -1]
 
 
 @njit(cache=True)
@@ -136,3 +184,10 @@ def ratio_bound(R: np.ndarray) -> float:
             norm2 += R[i, j] * R[i, j]
             inverse2 += X[i, j] * X[i, j]
     return 1.0 / np.sqrt(norm2 * inverse2)
+
+
+def ratio_bound_reference(R: np.ndarray) -> float:
+    """The plain form of :func:`ratio_bound`, R⁻¹ by LAPACK."""
+    if not np.all(np.diag(R)):
+        return 0.0
+    return float(1.0 / (np.linalg.norm(R) * np.linalg.norm(solve_triangular(R, np.eye(len(R))))))

@@ -66,6 +66,20 @@ def _full_rank_law(J_s: np.ndarray, J_cam: np.ndarray, s: np.ndarray, s_f: np.nd
     return qdot, True
 
 
+def _full_rank_law_reference(J_s: np.ndarray, J_cam: np.ndarray, s: np.ndarray, s_f: np.ndarray, gain: float,
+                             f_rate: float) -> tuple[np.ndarray, bool]:
+    """The plain form of :func:`_full_rank_law`: the certificate 1/(‖A‖_F ‖A⁺‖_F) (= 1/(‖R‖_F ‖R⁻¹‖_F)) from
+    A's singular values, the solve by :func:`least_squares` (the SVD)."""
+    A = J_s.dot(J_cam)
+    m, n = A.shape
+    if m < n:
+        return np.zeros(n), False
+    sv = np.linalg.svd(A, compute_uv=False)
+    if not (sv[-1] > 0 and 1.0 / math.sqrt(np.sum(sv ** 2) * np.sum(sv ** -2.0)) >= MARGIN * RANK_TOLERANCE):
+        return np.zeros(n), False
+    return -least_squares(A, gain * s + s_f * f_rate), True
+
+
 @dataclass(frozen=True)
 class PseudoInverseController:
     gain: object  #: λ (1/s), or a schedule λ(‖s̃‖, t) (:mod:`.gain`)

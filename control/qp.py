@@ -36,6 +36,7 @@ solution into the command.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -176,6 +177,53 @@ def _decoupled_stage(J: np.ndarray, Js: np.ndarray, s_f: np.ndarray, f: float, H
     return worst <= tolerance
 
 
+def _ratio_bound_by_svd(M: np.ndarray) -> float:
+    """1/(‖M‖_F ‖M⁺‖_F) from M's singular values (0 if M is rank-deficient): :func:`.linalg.ratio_bound` of
+    M's R, as ‖R‖_F = ‖M‖_F and ‖R⁻¹‖_F = ‖M⁺‖_F."""
+    sv = np.linalg.svd(M, compute_uv=False)
+    return 1.0 / math.sqrt(np.sum(sv ** 2) * np.sum(sv ** -2.0)) if sv[-1] > 0 else 0.0
+
+
+def _decoupled_stage_reference(J: np.ndarray, Js: np.ndarray, s_f: np.ndarray, f: float, H2: np.ndarray,
+                               c2: np.ndarray, x1: np.ndarray, lb: np.ndarray, ub: np.ndarray, G: np.ndarray,
+                               h: np.ndarray, tolerance: float, x: np.ndarray) -> bool:
+    """The plain form of :func:`_decoupled_stage`: its certificates from singular values, n = null(J_cam) the
+    SVD's last right singular vector (its sign does not matter: α n is the same), each clamp in numpy."""
+    nv = J.shape[1]
+    nz = nv + 1
+    if J.shape[0] != 6 or nv not in (6, 7) or len(Js) < 6 or not H2[nv, nv] > 0:
+        return False
+    if np.any(lb[:nz] == ub[:nz]) or np.any(H2[:nv, nv] != 0.0):
+        return False
+    zoom2 = f * f * s_f.dot(s_f)
+    if zoom2 != 0.0 and not 6.0 * zoom2 <= ROUNDING ** 2 * np.sum(Js.dot(J) ** 2):
+        return False
+    if not _ratio_bound_by_svd(J.T) * _ratio_bound_by_svd(Js) >= MARGIN * RANK_TOLERANCE:
+        return False
+    g = H2[:nz].dot(x1) + c2[:nz]  # the gradient at x₁* over (q̇, ζ)
+    slack = np.maximum(h - G.dot(x1), 0.0)  # z = 0 feasible
+    gz = G[:, nv]
+    up, down = gz > 0, gz < 0
+    hi = np.min(slack[up] / gz[up], initial=max(ub[nv] - x1[nv], 0.0))  # β's interval
+    lo = np.max(slack[down] / gz[down], initial=min(lb[nv] - x1[nv], 0.0))
+    x[nv] += min(max(-g[nv] / H2[nv, nv], lo), hi)
+    if nv == 7:
+        n = np.linalg.svd(J)[2][-1]
+        if not np.all(np.abs(G[:, :nv].dot(n)) <= ROUNDING * np.abs(G[:, :nv]).sum(axis=1)):
+            return False
+        P, q = n.dot(H2[:nv, :nv].dot(n)), n.dot(g[:nv])
+        if not P > 0:
+            return False
+        moving = n != 0.0
+        ends = np.array((np.minimum(lb[:nv] - x1[:nv], 0.0), np.maximum(ub[:nv] - x1[:nv], 0.0)))[:, moving] / n[moving]
+        alpha = min(max(-q / P, np.max(ends.min(axis=0), initial=-np.inf)), np.min(ends.max(axis=0), initial=np.inf))
+        x[:nv] += alpha * n
+    x[:nz] = np.clip(x[:nz], lb[:nz], ub[:nz])
+    worst = max(0.0, np.max(lb[nz:] - x[nz:], initial=0.0), np.max(x[nz:] - ub[nz:], initial=0.0),
+                np.max(G.dot(x) - h, initial=0.0))
+    return bool(worst <= tolerance)
+
+
 @njit(cache=True)
 def _active(x: np.ndarray, G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.ndarray, nv: int) -> tuple[int, int, bool]:
     """(rows of G x ≤ h active at x: h − G x < 1e-7 (1 + |h|); joints x_i, i < nv, on a bound:
@@ -195,6 +243,14 @@ def _active(x: np.ndarray, G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.
         else:
             zoom = on
     return active, joints, zoom
+
+
+def _active_reference(x: np.ndarray, G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.ndarray,
+                      nv: int) -> tuple[int, int, bool]:
+    """The plain form of :func:`_active`."""
+    rows = int(np.count_nonzero(h - G.dot(x) < 1e-7 * (1.0 + np.abs(h))))
+    on = (np.abs(x - lb) <= 1e-9 * (1.0 + np.abs(lb))) | (np.abs(x - ub) <= 1e-9 * (1.0 + np.abs(ub)))
+    return rows, int(on[:nv].sum()), bool(on[nv])
 
 
 @dataclass

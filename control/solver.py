@@ -74,6 +74,12 @@ def _violation(x: np.ndarray, G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: 
     return worst
 
 
+def _violation_reference(x: np.ndarray, G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> float:
+    """The plain form of :func:`_violation`: the largest of 0 and every residual (np.max keeps a NaN)."""
+    bounded = x[:len(lb)]
+    return float(np.max(np.concatenate(((0.0,), lb - bounded, bounded - ub, G.dot(x) - h))))
+
+
 def check_solvers(names: tuple[str, ...], where: str) -> tuple[str, ...]:
     """Raise ConfigError unless every name is an installed qpsolvers backend."""
     missing = [n for n in names if n not in qpsolvers.available_solvers]
@@ -105,6 +111,12 @@ def _daqp_bounds(lb: np.ndarray, ub: np.ndarray, h: np.ndarray, b: np.ndarray) -
         b[0, i], b[1, i] = ub[i], lb[i]
     for i in range(len(h)):
         b[0, ms + i], b[1, ms + i] = h[i], -_DAQP_FREE
+
+
+def _daqp_bounds_reference(lb: np.ndarray, ub: np.ndarray, h: np.ndarray, b: np.ndarray) -> None:
+    """The plain form of :func:`_daqp_bounds`."""
+    b[0] = np.concatenate((ub, h))
+    b[1] = np.concatenate((lb, np.full(len(h), -_DAQP_FREE)))
 
 
 def _scalar(problem: QPProblem) -> np.ndarray | None:

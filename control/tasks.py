@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
+from scipy.linalg import lapack
 
 from ..errors import ConfigError
 from .base import StepInput
@@ -68,6 +69,15 @@ def _normal_equations(H: np.ndarray, c: np.ndarray, J_s: np.ndarray, J_cam: np.n
         for i in range(m):
             t += A[i, j] * (gain * s[i])
         c[j] += weight * t
+
+
+def _normal_equations_reference(H: np.ndarray, c: np.ndarray, J_s: np.ndarray, J_cam: np.ndarray, s_f: np.ndarray,
+                                f: float, s: np.ndarray, gain: float, weight: float) -> None:
+    """The plain form of :func:`_normal_equations`: A by columns, then H += w AᵀA and c += w Aᵀ (λ s̃)."""
+    A = np.column_stack((J_s.dot(J_cam), f * s_f))
+    nz = A.shape[1]
+    H[:nz, :nz] += weight * A.T.dot(A)
+    c[:nz] += weight * A.T.dot(gain * s)
 
 
 @dataclass(frozen=True)
@@ -150,3 +160,13 @@ def _damping(H: np.ndarray, J: np.ndarray, mu: float, mu_zoom: float, mu_null: f
             H[i, j] -= mu_null * t
             if j > i:
                 H[j, i] -= mu_null * t
+
+
+def _damping_reference(H: np.ndarray, J: np.ndarray, mu: float, mu_zoom: float, mu_null: float) -> None:
+    """The plain form of :func:`_damping`: μ_N N = μ_N (I − Jᵀ (J Jᵀ + ε I)⁻¹ J) through LAPACK's dposv."""
+    r, nv = J.shape
+    null = mu_null > 0 and nv > r
+    H[np.arange(nv), np.arange(nv)] += mu + mu_null if null else mu
+    H[nv, nv] += mu_zoom
+    if null:
+        H[:nv, :nv] -= (mu_null * J.T).dot(lapack.dposv(J.dot(J.T) + _SINGULARITY_DAMPING * np.eye(r), J)[1])

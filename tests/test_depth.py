@@ -1,8 +1,7 @@
 import numpy as np
 import pytest
-from scipy.linalg import lapack
 
-from zoomvs.depth import AdaptiveDepth, DepthFilter, DepthObservation, TrueDepth, implicit_step, make_estimator
+from zoomvs.depth import AdaptiveDepth, DepthFilter, DepthObservation, TrueDepth, make_estimator
 from zoomvs.errors import ConfigError
 
 from conftest import run_experiment
@@ -95,21 +94,3 @@ def test_adaptive_depth_converges_over_a_range_of_control_periods(name, dt):
     assert run.outcome == "converged", run.message
     assert max(summary["final"][k] for k in ("err_x_mm", "err_y_mm", "err_z_mm")) < 0.01
 
-
-def test_the_compiled_implicit_step_equals_its_plain_form():
-    """(I + dt γ2 W̄ᵀW̄) ε_k = ε_{k−1} + dt W̄ᵀ (γ1 s̃ + γ2 p) by the kernel's Cholesky and by LAPACK's
-    dposv, then the projection: equal to 1e-12 on random inputs (cond(A) ≤ 1e3, as in the runs)."""
-    rng = np.random.default_rng(0)
-    for _ in range(500):
-        m, n = rng.integers(2, 14), rng.integers(3, 16)
-        W = rng.normal(size=(m, n)) * 10 ** rng.uniform(-2, 0)
-        s_tilde, prediction, eps = rng.normal(size=m), rng.normal(size=m), rng.uniform(0.2, 3.0, n)
-        dt, gamma1, gamma2 = 0.01, rng.uniform(0.0, 5.0), 10 ** rng.uniform(0.0, 4.0)
-        A = np.eye(n) + dt * gamma2 * W.T @ W
-        if np.linalg.cond(A) > 1e3:
-            continue
-        _, plain, info = lapack.dposv(A, eps + dt * W.T @ (gamma1 * s_tilde + gamma2 * prediction))
-        assert info == 0
-        plain = np.clip(plain, 0.4, 3.0)
-        fast = implicit_step(W, s_tilde, prediction, eps, dt, gamma1, gamma2, 0.4, 3.0)
-        np.testing.assert_allclose(fast, plain, rtol=1e-12, atol=0)

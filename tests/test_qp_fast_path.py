@@ -1,13 +1,11 @@
 """The QP's fast paths against the plain forms they replace: daqp through its own interface and the
-closed-form one-variable solve against qpsolvers (to 1e-9), the residual check and the stage-2 problem
-against their plain formulas (to 1e-12), daqp's bounds and the joint and lens bounds against theirs (bit
-for bit), the decoupled stage 2's kernels against LAPACK and the SVD (to 1e-12) and its answer against the
+closed-form one-variable solve against qpsolvers (to 1e-9), the stage-2 problem against its plain formula
+(to 1e-12), the decoupled stage 2's QR against LAPACK and the SVD (to 1e-12) and its answer against the
 SVD's null space and qpsolvers (to 1e-9) on random and controller problems, with every certificate's
-fallback, the tasks' and the visibility rows' kernels against their numpy and LAPACK forms (to 1e-12), and
-the controller's step against its all-qpsolvers form."""
+fallback, the tasks' terms on the controller's inputs, and the controller's step against its
+all-qpsolvers form. Each kernel against its plain numpy form: tests/test_kernels.py."""
 
 import dataclasses
-import operator
 
 import numpy as np
 import pytest
@@ -16,11 +14,9 @@ from scipy.linalg import lapack
 import zoomvs.control.solver as solver_module
 from zoomvs.config import load_experiment
 from zoomvs.control import QPError, QPProblem, solve
-from zoomvs.control import JointLimits, LensLimits
-from zoomvs.control.constraints import _joint_bounds, _lens_bounds, _visibility_rows
 from zoomvs.control.linalg import MARGIN, RANK_TOLERANCE, householder, last_column, ratio_bound
-from zoomvs.control.qp import _active, _decoupled_stage
-from zoomvs.control.tasks import _damping, _normal_equations, _null_space_damping
+from zoomvs.control.qp import _decoupled_stage
+from zoomvs.control.tasks import _damping_reference, _normal_equations_reference
 from zoomvs.simulation import observe, simulate, step_input
 
 from test_qp import _inputs
@@ -45,17 +41,6 @@ def _random_problem(rng: np.random.Generator, n: int, m: int, bounds: bool) -> Q
         fixed = rng.random(n) < 0.1
         lb[fixed] = ub[fixed] = x0[fixed]
     return QPProblem(P, q, G, h, lb, ub)
-
-
-def _plain_violation(problem: QPProblem, x: np.ndarray) -> float:
-    """The residual check as it was written before the fast paths (Python max over lists)."""
-    xs = x.tolist()
-    worst = 0.0
-    if problem.lb is not None:
-        worst = max(worst, max(map(operator.sub, problem.lb.tolist(), xs)), max(map(operator.sub, xs, problem.ub.tolist())))
-    if problem.G is not None:
-        worst = max(worst, max(map(operator.sub, problem.G.dot(x).tolist(), problem.h.tolist())))
-    return float(worst)
 
 
 def _agree(x: np.ndarray, reference: np.ndarray, tolerance: float = 1e-9) -> bool:
@@ -99,49 +84,9 @@ def test_an_infeasible_problem_of_one_variable_is_left_to_the_solvers():
         solve(zero_row, ("daqp",))
 
 
-def test_residual_check_is_the_plain_one():
-    """The compiled check against the plain one, to 1e-12 of the residuals' scale (1 + |x| + |G| |x|)."""
-    rng = np.random.default_rng(13)
-    for i in range(300):
-        problem = _random_problem(rng, int(rng.integers(1, 11)), int(rng.integers(0, 41)), bounds=i % 4 != 0)
-        if problem.G is None and problem.lb is None:
-            continue
-        x = rng.normal(size=len(problem.q))
-        scale = 1.0 + np.abs(x).max() + (0.0 if problem.G is None else np.abs(problem.G).dot(np.abs(x)).max())
-        assert abs(problem.violation(x) - _plain_violation(problem, x)) <= 1e-12 * scale
-    problem = _random_problem(rng, 3, 5, bounds=True)
+def test_an_answer_that_is_not_a_number_fails_the_check():
+    problem = _random_problem(np.random.default_rng(13), 3, 5, bounds=True)
     assert np.isnan(problem.violation(np.array([0.0, np.nan, 0.0])))  # the solve rejects it
-
-
-def test_the_bounds_kernels_are_the_plain_forms():
-    """daqp's (bupper, blower) against their concatenation, and the joint and lens bounds written into the
-    box against :meth:`JointLimits.bounds` and :meth:`LensLimits.bounds`, on random inputs (bit for bit: the
-    same operations)."""
-    rng = np.random.default_rng(15)
-    for i in range(200):
-        n, m = int(rng.integers(1, 11)), int(rng.integers(0, 41))
-        lb, ub, h = rng.normal(size=n) - 1.0, rng.normal(size=n) + 1.0, rng.normal(size=m)
-        if i % 3 == 0:
-            lb, ub = np.empty(0), np.empty(0)
-        b = np.full((2, len(lb) + m), np.nan)  # every entry written
-        solver_module._daqp_bounds(lb, ub, h, b)
-        assert np.array_equal(b[0], np.concatenate((ub, h)))
-        assert np.array_equal(b[1], np.concatenate((lb, np.full(m, -1e30))))
-        v_max = rng.uniform(0.1, 3.0, n)
-        limits = JointLimits(-rng.uniform(0.1, 3.0, n), rng.uniform(0.1, 3.0, n), v_max, float(rng.uniform(0.1, 1)))
-        q = rng.uniform(-3.5, 3.5, n)  # some beyond a limit
-        dt = float(rng.uniform(1e-3, 0.1))
-        box = rng.normal(size=(2, n + 2))
-        plain = box.copy()
-        _joint_bounds(box, q, limits._limits, limits._floor, limits._ceiling, limits.gain / dt)
-        plain[:, :n] = limits.bounds(q, dt)
-        assert np.array_equal(box, plain)
-        lens = LensLimits(float(rng.uniform(0.005, 0.02)), float(rng.uniform(0.03, 0.1)),
-                          np.inf if i % 4 == 0 else float(rng.uniform(0, 0.05)))
-        f = (lens.f_min, lens.f_max, float(rng.uniform(0.001, 0.2)))[i % 3]  # at a limit of the range, or anywhere
-        _lens_bounds(box, n, f, dt, lens.f_min, lens.f_max, lens.f_rate_max)
-        plain[:, n] = lens.bounds(f, dt)
-        assert np.array_equal(box, plain) and np.array_equal(np.signbit(box), np.signbit(plain))
 
 
 def test_a_daqp_answer_that_fails_the_check_falls_back(monkeypatch):
@@ -354,54 +299,10 @@ def test_stage_two_takes_the_general_path_where_it_does_not_decouple(space):
         assert _agree(controller.solve(inp)[1], controller.solve(inp, plain=True)[1], tolerance)
 
 
-def _plain_feature(H: np.ndarray, c: np.ndarray, J_s, J_cam, s_f, f, s, gain, weight) -> None:
-    """The feature task's terms as first written: A by columns, then H += w AᵀA and c += w Aᵀ (λ s̃)."""
-    A = np.column_stack((J_s @ J_cam, f * s_f))
-    nz = A.shape[1]
-    H[:nz, :nz] += weight * A.T @ A
-    c[:nz] += weight * A.T @ (gain * s)
-
-
-def _plain_null_damping(H: np.ndarray, J: np.ndarray, mu_null: float) -> None:
-    """The μ_N term as first written: H_q̇q̇ −= μ_N Jᵀ (J Jᵀ + 1e-9 I)⁻¹ J through LAPACK's dposv."""
-    H[:J.shape[1], :J.shape[1]] -= (mu_null * J.T) @ lapack.dposv(J @ J.T + 1e-9 * np.eye(len(J)), J)[1]
-
-
-def test_the_task_kernels_are_the_plain_forms_on_random_inputs():
-    """To 1e-12 of the terms' scale; the damping's solve (alone, and with its diagonal) to 1e-13 κ(J Jᵀ + ε I),
-    the forward error of either backward-stable solve (the plain one's too) on a random J_cam, near-singular
-    ones included."""
-    rng = np.random.default_rng(24)
-    for i in range(300):
-        nv, m = int(rng.integers(6, 8)), int(rng.integers(6, 30))
-        J_s, J_cam = rng.normal(size=(m, 6)) * 10.0 ** rng.uniform(-1, 2), rng.normal(size=(6, nv))
-        if i % 5 == 0:
-            J_cam[5] = J_cam[0] + 10.0 ** rng.uniform(-8, 0) * rng.normal(size=nv)
-        s_f, s = rng.normal(size=m) * (i % 2), rng.normal(size=m)
-        args = (J_s, J_cam, s_f, float(rng.uniform(0.005, 0.05)), s, float(rng.uniform(0.1, 4)), float(rng.uniform(0.5, 2)))
-        H, c = rng.normal(size=(nv + 2, nv + 2)), rng.normal(size=nv + 2)
-        H_plain, c_plain = H.copy(), c.copy()
-        _normal_equations(H, c, *args)
-        _plain_feature(H_plain, c_plain, *args)
-        assert np.allclose(H, H_plain, rtol=0, atol=1e-12 * np.abs(H_plain).max())
-        assert np.allclose(c, c_plain, rtol=0, atol=1e-12 * np.abs(c_plain).max())
-        H_plain = H.copy()
-        _null_space_damping(H, J_cam, 1e-2)
-        _plain_null_damping(H_plain, J_cam, 1e-2)
-        kappa = np.linalg.cond(J_cam @ J_cam.T + 1e-9 * np.eye(6))
-        assert np.allclose(H, H_plain, rtol=0, atol=1e-13 * kappa * np.abs(H_plain).max())
-        mu, mu_zoom, mu_null = 10.0 ** rng.uniform(-8, -2, size=3) * (1.0, 1.0, i % 3 != 0)
-        H_plain = H.copy()
-        _damping(H, J_cam, mu, mu_zoom, mu_null)  # the diagonal, then μ_N's term where nv > 6 and μ_N > 0
-        null = nv > 6 and mu_null > 0
-        H_plain += np.diag(np.r_[np.full(nv, mu + mu_null if null else mu), mu_zoom, 0.0])
-        if null:
-            _plain_null_damping(H_plain, J_cam, mu_null)
-        assert np.allclose(H, H_plain, rtol=0, atol=1e-13 * kappa * np.abs(H_plain).max())
-
-
 @pytest.mark.parametrize("name", ["panda-qp-margin", "ur5-qp-outside"])
-def test_the_task_kernels_are_the_plain_forms_on_the_controllers_inputs(name):
+def test_the_tasks_terms_are_their_plain_forms_on_the_controllers_inputs(name):
+    """The feature and damping tasks' contributions (their gain, weight and damping parameters passed to the
+    kernels) against the plain forms on the same parameters, to 1e-12 of the terms' scale."""
     controller, inputs = _inputs(name, count=20, seed=10)
     feature, damping = controller.tasks[0], controller.tasks[1]
     lay = controller.layout(inputs[0].J_cam.shape[1])
@@ -411,12 +312,9 @@ def test_the_task_kernels_are_the_plain_forms_on_the_controllers_inputs(name):
         damping.contribute(H, c, inp, lay)
         H_plain, c_plain = np.zeros((lay.nx, lay.nx)), np.zeros(lay.nx)
         s = inp.s_tilde
-        _plain_feature(H_plain, c_plain, inp.J_s, inp.J_cam, inp.s_f, inp.f, s, feature.gain(np.sqrt(s @ s)), feature.weight)
-        H_plain += np.diag(np.r_[np.full(lay.nv, damping.mu + damping.mu_null), damping.mu_zoom, 0.0])
-        if lay.nv > 6:
-            _plain_null_damping(H_plain, inp.J_cam, damping.mu_null)
-        else:
-            H_plain[:lay.nv, :lay.nv] -= np.diag(np.full(lay.nv, damping.mu_null))
+        _normal_equations_reference(H_plain, c_plain, inp.J_s, inp.J_cam, inp.s_f, inp.f, s,
+                                    feature.gain(np.sqrt(s @ s)), feature.weight)
+        _damping_reference(H_plain, inp.J_cam, damping.mu, damping.mu_zoom, damping.mu_null)
         assert np.allclose(H, H_plain, rtol=0, atol=1e-12 * np.abs(H_plain).max())
         assert np.allclose(c, c_plain, rtol=0, atol=1e-12 * np.abs(c_plain).max())
 
@@ -437,56 +335,3 @@ def test_the_decoupled_stage_two_is_the_plain_step_on_a_replayed_run(name):
         x = controller.decoupled_stage(problem, solve(problem, controller.solvers)[0], inp)
         assert x is not None and _agree(x, x_plain)
 
-
-def _plain_visibility_rows(J_p, J_cam, dp_dlnf, p, delta, width, height, alpha, nx):
-    """The rows −ḣ − σ ≤ α h in numpy: ṗ over x = [q̇, ζ, σ] per point, −ṗ on the near sides (h = p − δ) and
-    +ṗ on the far ones (h = (W, H) − δ − p), rows (point, side, coordinate), σ's column −1."""
-    n, nv = len(p), J_cam.shape[1]
-    p_dot = np.zeros((n, 2, nx))
-    p_dot[..., :nv] = (J_p @ J_cam).reshape(n, 2, nv)
-    p_dot[..., nv] = dp_dlnf.reshape(n, 2)
-    G = np.stack((-p_dot, p_dot), axis=1)
-    G[..., nv + 1] = -1.0
-    h = alpha * np.stack((p[:, :2] - delta, np.array((width, height)) - delta - p[:, :2]), axis=1)
-    return G.reshape(4 * n, nx), h.reshape(-1)
-
-
-def test_the_visibility_rows_kernel_is_the_plain_form():
-    """On random inputs and on the controller's (to 1e-12 of the rows' scale)."""
-    rng = np.random.default_rng(31)
-    cases = []
-    for _ in range(100):
-        n, nv = int(rng.integers(3, 13)), int(rng.integers(6, 8))
-        p = np.column_stack((rng.uniform(-50, 560, (n, 2)), np.ones(n)))
-        cases.append((rng.normal(size=(2 * n, 6)) * 1e3, rng.normal(size=(6, nv)), rng.normal(size=2 * n) * 100, p,
-                      float(rng.uniform(0, 60)), 512.0, 480.0, float(rng.uniform(0.5, 10)), nv + 2))
-    controller, inputs = _inputs("panda-qp-margin", count=10, seed=4)
-    b = controller.visibility
-    for inp in inputs:
-        cases.append((inp.J_p, inp.J_cam, inp.dp_dlnf, inp.p, b.delta_min + b.buffer, b.width, b.height, b.alpha,
-                      controller.layout(inp.J_cam.shape[1]).nx))
-    for args in cases:
-        G_plain, h_plain = _plain_visibility_rows(*args)
-        G, h = np.full_like(G_plain, np.nan), np.full_like(h_plain, np.nan)  # every entry written
-        _visibility_rows(G, h, *args[:-1])
-        assert np.allclose(G, G_plain, rtol=0, atol=1e-12 * np.abs(G_plain).max())
-        assert np.allclose(h, h_plain, rtol=0, atol=1e-12 * np.abs(h_plain).max())
-
-
-def test_the_compiled_active_set_count_equals_its_plain_form():
-    """decode's diagnostics (active rows h − G x < 1e-7 (1 + |h|), joints and ζ within 1e-9 (1 + |bound|) of
-    a bound) by the kernel and by numpy, on random problems with rows and coordinates placed at their bounds."""
-    rng = np.random.default_rng(3)
-    for _ in range(300):
-        n, m = rng.integers(3, 12), rng.integers(0, 30)
-        x, G = rng.normal(size=n), rng.normal(size=(m, n))
-        h = G @ x + np.where(rng.random(m) < 0.4, 0.0, rng.uniform(1e-3, 1.0, m))  # 40 % of the rows active
-        lb, ub = x - rng.uniform(0.0, 1.0, n), x + rng.uniform(0.0, 1.0, n)
-        on = rng.random(n) < 0.3
-        lb[on] = x[on]  # 30 % of the coordinates at a bound: their lower one, or their upper one
-        up = ~on & (rng.random(n) < 0.2)
-        ub[up] = x[up]
-        nv = int(rng.integers(1, n))
-        plain_rows = int(np.count_nonzero(h - G.dot(x) < 1e-7 * (1.0 + np.abs(h))))
-        plain_bound = (np.abs(x - lb) <= 1e-9 * (1.0 + np.abs(lb))) | (np.abs(x - ub) <= 1e-9 * (1.0 + np.abs(ub)))
-        assert _active(x, G, h, lb, ub, nv) == (plain_rows, int(plain_bound[:nv].sum()), bool(plain_bound[nv]))

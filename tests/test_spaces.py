@@ -1,8 +1,7 @@
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy.linalg import lapack
 
 from zoomvs.camera import ZoomCamera
 from zoomvs.errors import ConfigError, GeometryError
@@ -106,53 +105,6 @@ def test_three_point_regressor_matches_spec_formula():
         for j in range(3):
             W[rows, j] -= q_i[j] * a[j]
     assert np.allclose(lin.regressor(v), W, atol=1e-12)
-
-
-@pytest.mark.parametrize("references", [(0, 1, 2), (4, 1, 7), (11, 0, 5)])
-def test_three_point_kernel_is_spec_formula_in_numpy(references, skewed_camera):
-    """s = (Q⁻¹ p_k) over the other points and D = C ⊗ Q⁻¹[:, :2], C_kj = δ_kj − q_k[j'] (reference j = r_j'),
-    from dq_k = Q⁻¹ (dp_k − Σ_j q_kj dp_rj) (SPEC §3.1), with Q⁻¹ by LAPACK, to 1e-12 (triples the space
-    accepts: a nearly collinear one, such as points 12, 1, 7, loses digits in either form)."""
-    space = make_space("three-point", references=references)
-    rng = np.random.default_rng(5)
-    for _ in range(20):
-        X = start_pose(d=rng.uniform(-0.3, 0.3, 3) + (0.7, 0.3, -0.1), yaw=rng.uniform(-3, 3))
-        p, _ = _image(skewed_camera, X, rng.uniform(0.008, 0.02))
-        s, D = space.sensitivity(p)
-        refs, others = list(references), [k for k in range(len(p)) if k not in references]
-        Q_inv = np.linalg.inv(p[refs].T)
-        q = p[others] @ Q_inv.T
-        C = np.eye(len(p))[others]
-        C[:, refs] -= q
-        assert np.allclose(s, q.ravel(), rtol=0, atol=1e-12 * np.abs(q).max())
-        assert np.allclose(D, np.kron(C, Q_inv[:, :2]), rtol=0, atol=1e-12 * np.abs(D).max())
-
-
-@settings(max_examples=200, deadline=None)
-@given(st.integers(4, 16), st.integers(0, 2**32 - 1))
-def test_the_compiled_three_point_sensitivity_equals_its_lapack_form(n, seed):
-    """The kernel's closed-form Q⁻¹ (barycentric coordinates) and its angle row against Q⁻¹ by LAPACK and
-    θ12 = atan2(Δv, Δu) with dθ12 = (Δu dΔv − Δv dΔu) / |Δ|², to 1e-12, on random references the space
-    accepts (normalized condition ≤ 100)."""
-    rng = np.random.default_rng(seed)
-    p = np.column_stack((rng.uniform(0.0, 512.0, (n, 2)), np.ones(n)))
-    references = tuple(int(r) for r in rng.choice(n, 3, replace=False))
-    if normalized_condition(p[list(references)]) > 100:
-        return
-    weight = rng.uniform(0.1, 3.0)
-    s, D = make_space("three-point-angle", references=references, angle_weight=weight).sensitivity(p)
-    refs, others = list(references), [k for k in range(n) if k not in references]
-    Q_inv = lapack.dgesv(p[refs].T, np.eye(3))[2]
-    q = p[others] @ Q_inv.T
-    C = np.eye(n)[others]
-    C[:, refs] -= q
-    (du, dv), (r1, r2) = p[references[1], :2] - p[references[0], :2], references[:2]
-    angle_row = np.zeros(2 * n)
-    angle_row[[2 * r1, 2 * r1 + 1, 2 * r2, 2 * r2 + 1]] = weight * np.array((dv, -du, -dv, du)) / (du * du + dv * dv)
-    s_plain = np.append(q.ravel(), weight * np.arctan2(dv, du))
-    D_plain = np.vstack((np.kron(C, Q_inv[:, :2]), angle_row))
-    np.testing.assert_allclose(s, s_plain, rtol=0, atol=1e-12 * np.abs(s_plain).max())
-    np.testing.assert_allclose(D, D_plain, rtol=0, atol=1e-12 * np.abs(D_plain).max())
 
 
 def test_exactly_collinear_references_are_an_error_of_the_kernel():
@@ -330,84 +282,3 @@ def test_oriented_moment_angle_error_is_wrapped_and_weighted():
     default = make_space("moment", with_angle=True, reference=p_star)
     assert default.angle_weight == 0.1 and space.features(p)[-1] == pytest.approx(20 * default.features(p)[-1])
 
-
-def _moment_sensitivity_by_broadcasting(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The plain numpy form the compiled kernel replaces: ∂q_i/∂p_j as a (j, c, a, b) tensor −X, and X."""
-    from zoomvs.spaces.moment import reversed_cholesky
-
-    n = len(p)
-    _, T_inv = reversed_cholesky(p.T @ p / n)
-    q = p.dot(T_inv.T)
-    t = T_inv[:, :2]
-    neg_X = t[:2].T[None, :, :, None] * q[:, None, None, :] + q[:, None, :2, None] * t.T[None, :, None, :]
-    neg_X *= (np.triu(np.ones((3, 3))) - 0.5 * np.eye(3))[:2] / -n
-    D = neg_X.reshape(4 * n, 3).dot(q.T).reshape(n, 2, 2, n)
-    D[np.arange(n), :, :, np.arange(n)] += t[:2].T
-    return D.transpose(3, 2, 0, 1).reshape(2 * n, 2 * n), -neg_X
-
-
-@settings(max_examples=200, deadline=None)
-@given(st.integers(3, 16), st.integers(0, 2**32 - 1))
-def test_the_compiled_normalized_point_sensitivity_equals_its_plain_form(n, seed):
-    from zoomvs.spaces.moment import (affine_frame_sensitivity, normalized_point_sensitivity, normalized_sensitivity,
-                                      reversed_cholesky)
-
-    rng = np.random.default_rng(seed)
-    p = np.column_stack((rng.uniform(0.0, 512.0, (n, 2)), np.ones(n)))
-    assume(np.linalg.cond(np.cov(p[:, :2].T)) < 1e4)  # nearly collinear points lose digits in either form
-    _, T_inv = reversed_cholesky(p.T @ p / n)
-    D_plain, X_plain = _moment_sensitivity_by_broadcasting(p)
-    D, X = normalized_point_sensitivity(p.dot(T_inv.T), T_inv)
-    np.testing.assert_allclose(D, D_plain, rtol=0, atol=1e-12 * np.abs(D_plain).max())
-    np.testing.assert_allclose(X, X_plain, rtol=0, atol=1e-12 * np.abs(X_plain).max())
-    # the kernel that also sums S and solves for T and q: S's rounding is amplified by the closed form's
-    # a² = S₀₀ − b² − c² and d² = S₁₁ − e² (the centroid's square against the spread)
-    S = p.T @ p / n
-    T_plain, _ = reversed_cholesky(S)
-    loss = S[0, 0] / T_plain[0, 0] ** 2 + S[1, 1] / T_plain[1, 1] ** 2
-    T, q, D_all, X_all = normalized_sensitivity(p)
-    for got, plain in ((T, T_plain), (q, p.dot(T_inv[:2].T)), (D_all, D_plain), (X_all, X_plain)):
-        np.testing.assert_allclose(got, plain, rtol=0, atol=1e-12 * loss * np.abs(plain).max())
-    T_m = np.array(((rng.uniform(0.5, 2.0), rng.normal(), rng.normal()), (0.0, rng.uniform(0.5, 2.0), rng.normal())))
-    entries = (np.array((0, 0, 0, 1, 1)), np.array((0, 1, 2, 1, 2)))  # (a, b, c, d, e) of T_m's top rows
-    D_affine_plain = np.einsum("ra,jcab->rbjc", T_m[:, :2], X_plain)[entries].reshape(5, 2 * n)  # dT_m = T_m X
-    np.testing.assert_allclose(affine_frame_sensitivity(T_m, X), D_affine_plain, rtol=0,
-                               atol=1e-12 * np.abs(D_affine_plain).max())
-
-
-def _oriented_by_numpy(q, D, r, weight):
-    """The plain numpy form the oriented kernel replaces: φ = arg Σ ρ̄_i z_i, q̂_i = R(−φ) q_i, and their D."""
-    n = len(q)
-    A = float(r[:, 0].dot(q[:, 0]) + r[:, 1].dot(q[:, 1]))
-    B = float(r[:, 0].dot(q[:, 1]) - r[:, 1].dot(q[:, 0]))
-    phi, scale = np.arctan2(B, A), 1.0 / (A * A + B * B)
-    row = np.column_stack(((-A * scale) * r[:, 1] - (B * scale) * r[:, 0],
-                           (A * scale) * r[:, 0] - (B * scale) * r[:, 1]))
-    D_phi = row.ravel().dot(D)
-    c, s = np.cos(phi), np.sin(phi)
-    rotate_back = np.array(((c, s), (-s, c)))
-    q_hat = q.dot(rotate_back.T)
-    D_hat = np.matmul(rotate_back, D.reshape(n, 2, 2 * n)).reshape(2 * n, 2 * n)
-    D_hat -= np.column_stack((-q_hat[:, 1], q_hat[:, 0])).reshape(2 * n, 1) * D_phi
-    return np.append(q_hat.ravel(), weight * phi), np.vstack((D_hat, weight * D_phi))
-
-
-@settings(max_examples=200, deadline=None)
-@given(st.integers(3, 16), st.integers(0, 2**32 - 1), st.sampled_from([0, 5]))
-def test_the_compiled_oriented_sensitivity_equals_its_numpy_form(n, seed, extra):
-    """φ, q̂ and their sensitivity against the numpy form to 1e-12, q a turned and perturbed r (|C| not
-    small: at |C| → 0, as for a mirrored triangle, φ is not defined and either form's rounding picks it)."""
-    from zoomvs.spaces.moment import oriented_sensitivity
-
-    rng = np.random.default_rng(seed)
-    r = rng.normal(size=(n, 2))
-    turn = rng.uniform(-np.pi, np.pi)
-    q = r.dot(np.array(((np.cos(turn), np.sin(turn)), (-np.sin(turn), np.cos(turn))))) + 0.3 * rng.normal(size=(n, 2))
-    D, weight = rng.normal(size=(2 * n, 2 * n)), rng.uniform(0.05, 3.0)
-    s_plain, D_plain = _oriented_by_numpy(q, D, r, weight)
-    assume(abs(s_plain[-1] / weight) < np.pi - 1e-6)  # not at the branch cut of arg
-    s, D_s = oriented_sensitivity(q, D, r, weight, extra)
-    rows = np.r_[0:2 * n, 2 * n + extra]
-    np.testing.assert_allclose(s[rows], s_plain, rtol=0, atol=1e-12 * np.abs(s_plain).max())
-    np.testing.assert_allclose(D_s[rows], D_plain, rtol=0, atol=1e-12 * np.abs(D_plain).max())
-    assert not s[2 * n:2 * n + extra].any() and not D_s[2 * n:2 * n + extra].any()

@@ -6,7 +6,6 @@ import pytest
 
 from zoomvs.config import load_experiment
 from zoomvs.errors import GeometryError
-from zoomvs.perception import seen_rows
 from zoomvs.simulation import simulate
 from zoomvs.spaces import make_space, normalized_condition
 from zoomvs.spaces.subset import restrict
@@ -31,16 +30,6 @@ def test_references_are_kept_while_visible_and_replaced_by_the_best_conditioned_
     assert restrict(space, visible, p_star, p, current=(3, 5, 7)).references == (2, 3, 5)  # the triple in use stays
     with pytest.raises(GeometryError, match="only 3 points are visible"):
         restrict(space, np.array([1, 2, 3]), p_star, p)
-
-
-def test_the_seen_rows_are_those_without_nan_in_u_or_v():
-    rng = np.random.default_rng(5)
-    for i in range(300):
-        p = _image(i, n=int(rng.integers(1, 12)))[:, : 2 + i % 2]
-        p[rng.random(p.shape) < 0.2] = np.nan
-        if i % 3 == 0:
-            p = np.asfortranarray(p)
-        assert np.array_equal(seen_rows(p), np.flatnonzero(~np.isnan(p[:, :2]).any(axis=1)))
 
 
 def test_a_reference_point_leaving_the_image_does_not_stop_the_servo():

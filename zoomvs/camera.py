@@ -4,8 +4,8 @@ Conventions: camera frame x right, y down, z along the optical axis; normalized 
 inverse depth ε = 1/Z, pixel point p = K m. Twists v_c = (v, ω) are expressed in the camera frame.
 
 The compiled kernels that build on :func:`pixel_jacobians` (the linearization's first-order model and
-the feature Jacobian Ĵ = D J_p) live here with it: numba's cache does not see a change to a kernel that
-another file's cached kernel calls.
+the feature Jacobian Ĵ = D J_p) live here with it. Each kernel ``k`` has its plain numpy form
+``k_reference`` beside it (tests/test_kernels.py holds them equal).
 """
 
 from __future__ import annotations
@@ -93,6 +93,11 @@ def _intrinsics(f: float, ku: float, kv: float, u0: float, v0: float, theta: flo
     return K
 
 
+def _intrinsics_reference(f: float, ku: float, kv: float, u0: float, v0: float, theta: float) -> np.ndarray:
+    """The plain form of :func:`_intrinsics`."""
+    return np.array(((f * ku, -f * ku / math.tan(theta), u0), (0.0, f * kv / math.sin(theta), v0), (0.0, 0.0, 1.0)))
+
+
 @njit(cache=True, error_model="numpy")
 def _project(points_C: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, float]:
     """(p, Z_min): p_i = K m_i with m_i = P_i / Z_i (n×3), and the nearest depth (the caller refuses
@@ -108,6 +113,12 @@ def _project(points_C: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, float]:
     return p, nearest
 
 
+def _project_reference(points_C: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, float]:
+    """The plain form of :func:`_project`: p = (P_C / Z) Kᵀ."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return (points_C / points_C[:, 2:]).dot(K.T), float(points_C[:, 2].min())
+
+
 @njit(cache=True)
 def _border_distance(p: np.ndarray, width: float, height: float) -> float:
     """min over the points of min(u, v, W − u, H − v)."""
@@ -115,6 +126,11 @@ def _border_distance(p: np.ndarray, width: float, height: float) -> float:
     for i in range(p.shape[0]):
         delta = min(delta, p[i, 0], p[i, 1], width - p[i, 0], height - p[i, 1])
     return delta
+
+
+def _border_distance_reference(p: np.ndarray, width: float, height: float) -> float:
+    """The plain form of :func:`_border_distance`."""
+    return float(min(p[:, 0].min(), p[:, 1].min(), width - p[:, 0].max(), height - p[:, 1].max()))
 
 
 @njit(cache=True)
@@ -125,6 +141,14 @@ def interaction_matrix(x: float, y: float, eps: float) -> tuple[tuple[float, ...
     """
     return ((-eps, 0.0, eps * x, x * y, -(1.0 + x * x), y),
             (0.0, -eps, eps * y, 1.0 + y * y, -x * y, -x))
+
+
+def interaction_matrix_reference(x: float, y: float, eps: float) -> np.ndarray:
+    """The plain form of :func:`interaction_matrix`: L's two rows as a 2 × 6 array, its translational part
+    ε [[−1, 0, x], [0, −1, y]] and its rotational part."""
+    translation = eps * np.array(((-1.0, 0.0, x), (0.0, -1.0, y)))
+    rotation = np.array(((x * y, -(1.0 + x * x), y), (1.0 + y * y, -x * y, -x)))
+    return np.hstack((translation, rotation))
 
 
 @njit(cache=True)
@@ -143,18 +167,39 @@ def pixel_jacobians(p: np.ndarray, K: np.ndarray, eps: np.ndarray) -> np.ndarray
     return J
 
 
+def pixel_jacobians_reference(p: np.ndarray, K: np.ndarray, eps: np.ndarray) -> np.ndarray:
+    """The plain form of :func:`pixel_jacobians`, as SPEC §2 writes it: J_i = (K L(m_i, ε_i))[:2] with L
+    homogeneous (3 × 6, its third row zero) and m_i = K⁻¹ p_i by LAPACK."""
+    m = np.linalg.solve(K, p.T).T
+    L = [np.vstack((interaction_matrix_reference(x, y, e), np.zeros(6))) for (x, y, _), e in zip(m, eps)]
+    return np.vstack([K.dot(L_i)[:2] for L_i in L])
+
+
 @njit(cache=True)
-def feature_jacobian(p: np.ndarray, K: np.ndarray, eps: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(J_p, D J_p): the stacked pixel Jacobians at ε (:func:`pixel_jacobians`) and the feature Jacobian
-    Ĵ(ε) = D J_p (m×6) of features with pixel sensitivity D = ∂s/∂p (m×2n). The product by loops (numba's
-    ``@`` binds BLAS, which cost a second of a first run's compile and nothing at these sizes)."""
-    J_p = pixel_jacobians(p, K, eps)
+def feature_jacobian(J_1: np.ndarray, eps: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(J_p, D J_p): the stacked pixel Jacobians at ε and the feature Jacobian Ĵ(ε) = D J_p (m×6) of features
+    with pixel sensitivity D = ∂s/∂p (m×2n), from J_1 = J_p(1) (:func:`first_order_model`): L is linear in ε
+    (:func:`interaction_matrix`), so point i's rows of J_p(ε) are ε_i J_1's in the columns of v and J_1's in
+    those of ω. The product by loops (numba's ``@`` binds BLAS, which cost a second of a first run's
+    compile and nothing at these sizes)."""
+    J_p = np.empty(J_1.shape)
+    for k in range(J_1.shape[0]):
+        e = eps[k // 2]
+        for c in range(3):
+            J_p[k, c], J_p[k, 3 + c] = e * J_1[k, c], J_1[k, 3 + c]
     J_s = np.zeros((D.shape[0], 6))
     for a in range(D.shape[0]):
         for k in range(D.shape[1]):
             for c in range(6):
                 J_s[a, c] += D[a, k] * J_p[k, c]
     return J_p, J_s
+
+
+def feature_jacobian_reference(J_1: np.ndarray, eps: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The plain form of :func:`feature_jacobian`: J_p = J_1 diag(ε ⊗ 1₂ on v, 1 on ω), Ĵ = D J_p."""
+    J_p = J_1.copy()
+    J_p[:, :3] *= np.repeat(eps, 2)[:, None]
+    return J_p, D.dot(J_p)
 
 
 @njit(cache=True)
@@ -176,3 +221,11 @@ def first_order_model(p: np.ndarray, K: np.ndarray, D: np.ndarray,
                 J_R[a, c] += D[a, k] * J_1[k, 3 + c]
         s_f[a] /= f
     return J_1, d, s_f, J_R
+
+
+def first_order_model_reference(p: np.ndarray, K: np.ndarray, D: np.ndarray,
+                                f: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The plain form of :func:`first_order_model`."""
+    J_1 = pixel_jacobians_reference(p, K, np.ones(len(p)))
+    d = (p[:, :2] - K[:2, 2]).ravel()
+    return J_1, d, D.dot(d) / f, D.dot(J_1[:, 3:])

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-from scipy.linalg import cholesky, solve_triangular
+from scipy.linalg import cho_factor, cho_solve, cholesky, solve_triangular
 
 from .control.linalg import cholesky_solve
 from .errors import ConfigError
@@ -144,6 +144,14 @@ def implicit_step(W: np.ndarray, s_tilde: np.ndarray, prediction: np.ndarray, ep
     for i in range(n):  # onto [lo, hi] (a NaN stays NaN)
         x[i] = lo if b[i, 0] < lo else (hi if b[i, 0] > hi else b[i, 0])
     return x
+
+
+def implicit_step_reference(W: np.ndarray, s_tilde: np.ndarray, prediction: np.ndarray, eps: np.ndarray, dt: float,
+                            gamma1: float, gamma2: float, lo: float, hi: float) -> np.ndarray:
+    """The plain form of :func:`implicit_step`: the same system by LAPACK's Cholesky solve, then np.clip."""
+    A = np.eye(len(eps)) + dt * gamma2 * W.T.dot(W)
+    b = eps + dt * W.T.dot(gamma1 * s_tilde + gamma2 * prediction)
+    return np.clip(cho_solve(cho_factor(A, lower=True), b), lo, hi)
 
 
 class DepthFilter(DepthEstimator):

@@ -79,6 +79,11 @@ def seen_rows(p: np.ndarray) -> np.ndarray:
     return seen[:count]
 
 
+def seen_rows_reference(p: np.ndarray) -> np.ndarray:
+    """The plain form of :func:`seen_rows`."""
+    return np.flatnonzero(~np.isnan(p[:, :2]).any(axis=1))
+
+
 def homogeneous(p: np.ndarray) -> np.ndarray:
     """Pixels (n×2 or n×3) as homogeneous rows (u, v, 1), as floats."""
     p = np.asarray(p, dtype=float)

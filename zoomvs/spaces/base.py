@@ -79,6 +79,13 @@ def angle_last_error(s: np.ndarray, s_star: np.ndarray, weight: float) -> np.nda
     return e
 
 
+def angle_last_error_reference(s: np.ndarray, s_star: np.ndarray, weight: float) -> np.ndarray:
+    """The plain form of :func:`angle_last_error`."""
+    e = s - s_star
+    e[-1] = weight * (np.pi - (np.pi - e[-1] / weight) % (2 * np.pi))
+    return e
+
+
 @dataclass(slots=True)
 class Linearization:
     """s and its first-order model at one image: ṡ = W(v) ε + J_R ω + s_f ḟ."""
@@ -94,11 +101,11 @@ class Linearization:
 
     def jacobian(self, eps: np.ndarray) -> np.ndarray:
         """Ĵ(ε) = D J_p(ε) (m×6), twist order (v, ω)."""
-        return feature_jacobian(self.p, self.K, eps, self.ds_dp)[1]
+        return feature_jacobian(self.J_1, eps, self.ds_dp)[1]
 
     def jacobians(self, eps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(J_p(ε), Ĵ(ε) = D J_p(ε)): the pixel Jacobians and the feature Jacobian (m×6)."""
-        return feature_jacobian(self.p, self.K, eps, self.ds_dp)
+        return feature_jacobian(self.J_1, eps, self.ds_dp)
 
     def regressor(self, v: np.ndarray) -> np.ndarray:
         """W(v) (m×n), column i = D_i K L_t(m_i) v: the translational feature velocity is W(v) ε."""
@@ -116,6 +123,12 @@ def depth_regressor(D: np.ndarray, J_1: np.ndarray, v: np.ndarray) -> np.ndarray
         for a in range(D.shape[0]):
             W[a, i] = D[a, 2 * i] * t_u + D[a, 2 * i + 1] * t_v
     return W
+
+
+def depth_regressor_reference(D: np.ndarray, J_1: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The plain form of :func:`depth_regressor`: D ∘ (T v) summed over each point's two columns."""
+    x = D * J_1[:, :3].dot(v)
+    return x[:, 0::2] + x[:, 1::2]
 
 
 def linearize(space: FeatureSpace, p: np.ndarray, K: np.ndarray, f: float) -> Linearization:

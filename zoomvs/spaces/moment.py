@@ -90,6 +90,13 @@ def reversed_cholesky(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return T, T_inv
 
 
+def reversed_cholesky_reference(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The plain form of :func:`reversed_cholesky`: with P the exchange matrix, P S P = (P T P)(P T P)ᵀ and P T P
+    is lower triangular, LAPACK's Cholesky factor of P S P; T⁻¹ by LAPACK."""
+    T = np.linalg.cholesky(S[::-1, ::-1])[::-1, ::-1]
+    return T, np.linalg.inv(T)
+
+
 @njit(cache=True)
 def normalized_point_sensitivity(q: np.ndarray, T_inv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """∂q_i/∂p_j of the normalized points q_i = T⁻¹ p_i (n×3), as the module docstring writes it: for the
@@ -116,6 +123,17 @@ def normalized_point_sensitivity(q: np.ndarray, T_inv: np.ndarray) -> tuple[np.n
     return D, X
 
 
+def normalized_point_sensitivity_reference(q: np.ndarray, T_inv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The plain form of :func:`normalized_point_sensitivity`, by broadcasting: X as a (j, c, a, b) tensor, then
+    dq_i = −X q_i over every direction at once, and t_c added where i = j."""
+    n, t = len(q), T_inv[:, :2]
+    X = t[:2].T[None, :, :, None] * q[:, None, None, :] + q[:, None, :2, None] * t.T[None, :, None, :]
+    X *= (np.triu(np.ones((3, 3))) - 0.5 * np.eye(3))[:2] / n
+    D = -X.reshape(4 * n, 3).dot(q.T).reshape(n, 2, 2, n)
+    D[np.arange(n), :, :, np.arange(n)] += t[:2].T
+    return D.transpose(3, 2, 0, 1).reshape(2 * n, 2 * n), X
+
+
 @njit(cache=True)
 def affine_frame_sensitivity(T_m: np.ndarray, X: np.ndarray) -> np.ndarray:
     """∂(a, b, c, d, e)/∂p_j of the affine frame T_m = [[a, b, c], [0, d, e], [0, 0, 1]]: dT_m = T_m X, so
@@ -128,6 +146,11 @@ def affine_frame_sensitivity(T_m: np.ndarray, X: np.ndarray) -> np.ndarray:
             for c in range(2):
                 D[k, 2 * j + c] = T_m[r, 0] * X[j, c, 0, b] + T_m[r, 1] * X[j, c, 1, b]
     return D
+
+
+def affine_frame_sensitivity_reference(T_m: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """The plain form of :func:`affine_frame_sensitivity`: dT_m = T_m X as one contraction."""
+    return np.einsum("ra,jcab->rbjc", T_m[:, :2], X)[_AFFINE_ENTRIES].reshape(5, 2 * len(X))
 
 
 @njit(cache=True)
@@ -149,10 +172,23 @@ def normalized_sensitivity(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
     return T, np.ascontiguousarray(q[:, :2]), D, X
 
 
+def normalized_sensitivity_reference(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The plain form of :func:`normalized_sensitivity`."""
+    T, T_inv = reversed_cholesky_reference(p.T.dot(p) / len(p))
+    q = p.dot(T_inv.T)
+    return (T, q[:, :2]) + normalized_point_sensitivity_reference(q, T_inv)
+
+
 @njit(cache=True)
 def _point_sensitivity(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(s, D) of the moment space without its angle: s = (q_i) and D = ∂s/∂p (:func:`normalized_sensitivity`)."""
     _, q, D, _ = normalized_sensitivity(p)
+    return q.ravel(), D
+
+
+def _point_sensitivity_reference(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The plain form of :func:`_point_sensitivity`."""
+    _, q, D, _ = normalized_sensitivity_reference(p)
     return q.ravel(), D
 
 
@@ -190,16 +226,42 @@ def oriented_sensitivity(q: np.ndarray, D: np.ndarray, r: np.ndarray, weight: fl
     return s, D_s
 
 
+def oriented_sensitivity_reference(q: np.ndarray, D: np.ndarray, r: np.ndarray, weight: float,
+                                   extra: int) -> tuple[np.ndarray, np.ndarray]:
+    """The plain form of :func:`oriented_sensitivity`, in complex numbers: C = Σ ρ̄_i z_i, φ = arg C and
+    dφ = Im(dC / C), so ∂φ/∂q_i = (Im w_i, Re w_i) with w_i = ρ̄_i / C; q̂ = R(−φ) q, dq̂ = R(−φ) dq − J₂ q̂ dφ."""
+    n = len(q)
+    z, rho = q[:, 0] + 1j * q[:, 1], r[:, 0] + 1j * r[:, 1]
+    C = np.sum(np.conj(rho) * z)
+    phi = np.angle(C)
+    w = np.conj(rho) / C
+    D_phi = np.column_stack((w.imag, w.real)).ravel().dot(D)
+    rotate_back = np.array(((np.cos(phi), np.sin(phi)), (-np.sin(phi), np.cos(phi))))
+    q_hat = q.dot(rotate_back.T)
+    D_hat = np.matmul(rotate_back, D.reshape(n, 2, 2 * n)).reshape(2 * n, 2 * n)
+    D_hat -= np.column_stack((-q_hat[:, 1], q_hat[:, 0])).reshape(2 * n, 1) * D_phi
+    s = np.concatenate((q_hat.ravel(), np.zeros(extra), (weight * phi,)))
+    return s, np.vstack((D_hat, np.zeros((extra, 2 * n)), weight * D_phi))
+
+
 def normalized_points(p: np.ndarray) -> np.ndarray:
-    """The two informative entries of q_i = T⁻¹ p_i (n×2)."""
-    _, T_inv = reversed_cholesky(p.T @ p / len(p))
-    return p @ T_inv[:2].T
+    """The two informative entries of q_i = T⁻¹ p_i (n×2), as s reads them (:func:`normalized_sensitivity`)."""
+    return normalized_sensitivity(p)[1]
+
+
+def affine_frame(T: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """T_m[:2] = K⁻¹ T's top rows (2×3): with K's top rows [[k_u, k_s, u0], [0, k_v, v0]] and T's last row
+    (0, 0, 1), T_m[1] = (T[1] − v0 e₃) / k_v and T_m[0] = (T[0] − u0 e₃ − k_s T_m[1]) / k_u."""
+    (k_u, k_s, u0), (_, k_v, v0) = K[:2].tolist()
+    (a, b, c), (_, d, e) = T[:2].tolist()
+    d_m, e_m = d / k_v, (e - v0) / k_v
+    return np.array(((a / k_u, (b - k_s * d_m) / k_u, (c - u0 - k_s * e_m) / k_u), (0.0, d_m, e_m)))
 
 
 def affine_weight(p_star: np.ndarray, K_star: np.ndarray) -> float:
-    """w = √n / √(a* d*) of the desired image p* seen through K̂(f̂*) (see the module docstring)."""
-    T, _ = reversed_cholesky(p_star.T @ p_star / len(p_star))
-    T_m = np.linalg.solve(K_star, T)
+    """w = √n / √(a* d*) of the desired image p* seen through K̂(f̂*) (see the module docstring), T_m as s
+    reads it (:func:`normalized_sensitivity`, :func:`affine_frame`)."""
+    T_m = affine_frame(normalized_sensitivity(p_star)[0], K_star)
     return math.sqrt(len(p_star) / (T_m[0, 0] * T_m[1, 1]))
 
 
@@ -240,41 +302,21 @@ class MomentSpace(FeatureSpace):
         if self.reference is not None and len(p) != len(self.reference):
             raise GeometryError(f"{self.name} space: {len(p)} points in the {image} image but {len(self.reference)} "
                                 f"in its reference (the desired image)")
-        reversed_cholesky(p.T @ p / len(p))
-
-    def _angle(self, q: np.ndarray) -> tuple[float, float, float]:
-        """(φ, A, B) with A + iB = C = Σ ρ̄_i z_i."""
-        r = self.reference
-        A = float(r[:, 0].dot(q[:, 0]) + r[:, 1].dot(q[:, 1]))
-        B = float(r[:, 0].dot(q[:, 1]) - r[:, 1].dot(q[:, 0]))
-        return math.atan2(B, A), A, B
+        normalized_sensitivity(p)  # raises if the points are collinear
 
     @property
     def uses_intrinsics(self) -> bool:
         return self.affine_weight is not None
 
     def _affine(self, T: np.ndarray, K: np.ndarray | None) -> np.ndarray:
-        """T_m[:2] = K̂⁻¹ T's top rows (2×3): with K̂'s top rows [[k_u, k_s, u0], [0, k_v, v0]] and T's last
-        row (0, 0, 1), T_m[1] = (T[1] − v0 e₃) / k_v and T_m[0] = (T[0] − u0 e₃ − k_s T_m[1]) / k_u."""
+        """T_m[:2] = K̂⁻¹ T's top rows (:func:`affine_frame`)."""
         if K is None:
             raise ConfigError(f"{self.name} space: the affine frame needs the intrinsics K̂(f̂)")
-        (k_u, k_s, u0), (_, k_v, v0) = K[:2].tolist()
-        (a, b, c), (_, d, e) = T[:2].tolist()
-        d_m, e_m = d / k_v, (e - v0) / k_v
-        return np.array(((a / k_u, (b - k_s * d_m) / k_u, (c - u0 - k_s * e_m) / k_u), (0.0, d_m, e_m)))
+        return affine_frame(T, K)
 
     def features(self, p: np.ndarray, K: np.ndarray | None = None) -> np.ndarray:
-        T, T_inv = reversed_cholesky(p.T @ p / len(p))
-        q = p @ T_inv[:2].T
-        if not self.with_angle:
-            return q.ravel()
-        phi = self._angle(q)[0]
-        c, s = math.cos(phi), math.sin(phi)
-        parts = [q.dot(((c, -s), (s, c))).ravel()]  # q̂_i = R(−φ) q_i
-        if self.affine_weight is not None:
-            parts.append(self.affine_weight * self._affine(T, K)[_AFFINE_ENTRIES])
-        parts.append([self.angle_weight * phi])
-        return np.concatenate(parts)
+        """s(p): :meth:`sensitivity`'s (the desired features s* and the servo's s are computed alike)."""
+        return self.sensitivity(p, K)[0]
 
     def zoom_derivative(self, s: np.ndarray, f: float) -> np.ndarray | None:
         """∂s/∂f at fixed pixels (the affine frame's −w T_m/f; None: s reads the pixels only)."""

@@ -37,6 +37,12 @@ def _area(p: np.ndarray, i: int, j: int, k: int) -> float:
     return (p[j, 0] - p[i, 0]) * (p[k, 1] - p[i, 1]) - (p[k, 0] - p[i, 0]) * (p[j, 1] - p[i, 1])
 
 
+def _area_reference(p: np.ndarray, i: int, j: int, k: int) -> float:
+    """The plain form of :func:`_area`: the cross product of the two edges from p_i."""
+    (a_u, a_v), (b_u, b_v) = (p[j, :2] - p[i, :2]).tolist(), (p[k, :2] - p[i, :2]).tolist()
+    return a_u * b_v - b_u * a_v
+
+
 @njit(cache=True)
 def _sensitivity(p: np.ndarray, references: tuple[int, int, int], angle_weight: float,
                  with_angle: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -79,6 +85,26 @@ def _sensitivity(p: np.ndarray, references: tuple[int, int, int], angle_weight: 
         w = angle_weight / (du * du + dv * dv)
         D[m, 2 * r1], D[m, 2 * r1 + 1], D[m, 2 * r2], D[m, 2 * r2 + 1] = w * dv, -w * du, -w * dv, w * du
     return s, D
+
+
+def _sensitivity_reference(p: np.ndarray, references: tuple[int, int, int], angle_weight: float,
+                           with_angle: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The plain form of :func:`_sensitivity`, as the paper writes it (eqs. 4–11): Q⁻¹ by LAPACK, q_k = Q⁻¹ p_k
+    and D = C ⊗ Q⁻¹[:, :2] with C_kj = δ_kj − q_k[j'] (reference j = r_j'); θ12 = atan2(Δv, Δu) and
+    dθ12 = (Δu dΔv − Δv dΔu) / |Δ|²."""
+    n, refs = len(p), list(references)
+    others = [k for k in range(n) if k not in references]
+    Q_inv = np.linalg.inv(p[refs].T)
+    q = p[others].dot(Q_inv.T)
+    C = np.eye(n)[others]
+    C[:, refs] -= q
+    s, D = q.ravel(), np.kron(C, Q_inv[:, :2])
+    if not with_angle:
+        return s, D
+    (du, dv), (r1, r2) = (p[refs[1], :2] - p[refs[0], :2]).tolist(), refs[:2]
+    row = np.zeros(2 * n)
+    row[[2 * r1, 2 * r1 + 1, 2 * r2, 2 * r2 + 1]] = angle_weight * np.array((dv, -du, -dv, du)) / (du * du + dv * dv)
+    return np.append(s, angle_weight * math.atan2(dv, du)), np.vstack((D, row))
 
 
 class ThreePointSpace(FeatureSpace):
