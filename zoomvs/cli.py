@@ -316,6 +316,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     raise_on_sigterm()  # SIGTERM exits 143 through the cleanup of open files and servers
+    if args.func in (cmd_run, cmd_sweep, cmd_bench):  # the commands that run kernels (and import numba anyway)
+        from .compile_notice import announce_compilation
+
+        announce_compilation()
     try:
         return args.func(args)
     except ZoomvsError as exc:
