@@ -186,6 +186,13 @@ def ratio_bound(R: np.ndarray) -> float:
     return 1.0 / np.sqrt(norm2 * inverse2)
 
 
+def svd_ratio_bound(M: np.ndarray) -> float:
+    """:func:`ratio_bound` of M's R from M's singular values, as ‖R‖_F = ‖M‖_F and ‖R⁻¹‖_F = ‖M⁺‖_F:
+    1/(‖M‖_F ‖M⁺‖_F), 0 if M is rank-deficient (M rows × r, rows ≥ r; the plain forms' certificate)."""
+    sv = np.linalg.svd(M, compute_uv=False)
+    return float(1.0 / math.sqrt(np.sum(sv ** 2) * np.sum(sv ** -2.0))) if sv[-1] > 0 else 0.0
+
+
 def ratio_bound_reference(R: np.ndarray) -> float:
     """The plain form of :func:`ratio_bound`, R⁻¹ by LAPACK."""
     if not np.all(np.diag(R)):

@@ -23,7 +23,7 @@ from scipy.linalg import lapack
 
 from .base import Command, StepInput
 from .gain import as_gain
-from .linalg import MARGIN, RANK_TOLERANCE, householder, product, ratio_bound, reflect
+from .linalg import MARGIN, RANK_TOLERANCE, householder, product, ratio_bound, reflect, svd_ratio_bound
 
 
 def least_squares(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -68,14 +68,13 @@ def _full_rank_law(J_s: np.ndarray, J_cam: np.ndarray, s: np.ndarray, s_f: np.nd
 
 def _full_rank_law_reference(J_s: np.ndarray, J_cam: np.ndarray, s: np.ndarray, s_f: np.ndarray, gain: float,
                              f_rate: float) -> tuple[np.ndarray, bool]:
-    """The plain form of :func:`_full_rank_law`: the certificate 1/(‖A‖_F ‖A⁺‖_F) (= 1/(‖R‖_F ‖R⁻¹‖_F)) from
-    A's singular values, the solve by :func:`least_squares` (the SVD)."""
+    """The plain form of :func:`_full_rank_law`: the certificate from A's singular values
+    (:func:`.linalg.svd_ratio_bound`), the solve by :func:`least_squares` (the SVD)."""
     A = J_s.dot(J_cam)
     m, n = A.shape
     if m < n:
         return np.zeros(n), False
-    sv = np.linalg.svd(A, compute_uv=False)
-    if not (sv[-1] > 0 and 1.0 / math.sqrt(np.sum(sv ** 2) * np.sum(sv ** -2.0)) >= MARGIN * RANK_TOLERANCE):
+    if not svd_ratio_bound(A) >= MARGIN * RANK_TOLERANCE:
         return np.zeros(n), False
     return -least_squares(A, gain * s + s_f * f_rate), True
 

@@ -36,7 +36,6 @@ solution into the command.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -49,7 +48,7 @@ from ..errors import ConfigError
 from .base import Command, StepInput
 from .constraints import JointLimits, LensLimits, VisibilityBarrier
 from .layout import Layout
-from .linalg import MARGIN, RANK_TOLERANCE, ROUNDING, householder, last_column, product, ratio_bound
+from .linalg import MARGIN, RANK_TOLERANCE, ROUNDING, householder, last_column, product, ratio_bound, svd_ratio_bound
 from .solver import QPError, QPProblem, solve
 from .tasks import FeatureTask
 
@@ -177,13 +176,6 @@ def _decoupled_stage(J: np.ndarray, Js: np.ndarray, s_f: np.ndarray, f: float, H
     return worst <= tolerance
 
 
-def _ratio_bound_by_svd(M: np.ndarray) -> float:
-    """1/(‖M‖_F ‖M⁺‖_F) from M's singular values (0 if M is rank-deficient): :func:`.linalg.ratio_bound` of
-    M's R, as ‖R‖_F = ‖M‖_F and ‖R⁻¹‖_F = ‖M⁺‖_F."""
-    sv = np.linalg.svd(M, compute_uv=False)
-    return 1.0 / math.sqrt(np.sum(sv ** 2) * np.sum(sv ** -2.0)) if sv[-1] > 0 else 0.0
-
-
 def _decoupled_stage_reference(J: np.ndarray, Js: np.ndarray, s_f: np.ndarray, f: float, H2: np.ndarray,
                                c2: np.ndarray, x1: np.ndarray, lb: np.ndarray, ub: np.ndarray, G: np.ndarray,
                                h: np.ndarray, tolerance: float, x: np.ndarray) -> bool:
@@ -198,7 +190,7 @@ def _decoupled_stage_reference(J: np.ndarray, Js: np.ndarray, s_f: np.ndarray, f
     zoom2 = f * f * s_f.dot(s_f)
     if zoom2 != 0.0 and not 6.0 * zoom2 <= ROUNDING ** 2 * np.sum(Js.dot(J) ** 2):
         return False
-    if not _ratio_bound_by_svd(J.T) * _ratio_bound_by_svd(Js) >= MARGIN * RANK_TOLERANCE:
+    if not svd_ratio_bound(J.T) * svd_ratio_bound(Js) >= MARGIN * RANK_TOLERANCE:
         return False
     g = H2[:nz].dot(x1) + c2[:nz]  # the gradient at x₁* over (q̇, ζ)
     slack = np.maximum(h - G.dot(x1), 0.0)  # z = 0 feasible
