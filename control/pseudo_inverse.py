@@ -9,8 +9,8 @@ the invariant spaces and cancels the zoom's own image motion in pixel IBVS. The 
 held to the lens's rate limit ḟ_max.
 
 Where Ĵ J_cam has full column rank by the SVD's rank cut, with a margin, the law is solved by Householder
-QR in one compiled kernel (:func:`_full_rank_law`); elsewhere (the literal three-point space's
-unobservable ω_z, fewer features than joints) by the SVD (:func:`least_squares`, its plain form)."""
+QR in one compiled kernel (:func:`_full_rank_law`, its plain form beside it); elsewhere (the literal
+three-point space's unobservable ω_z, fewer features than joints) by the SVD (:func:`least_squares`)."""
 
 from __future__ import annotations
 

@@ -26,8 +26,9 @@ The damping is also stage 2's last term, at weights ≪ the zoom reference's.
 Where stage 2 decouples — the invariant spaces (s_f = 0, so e_ζ ∈ null(A)) with Ĵ of full column rank, so
 that null(A) = span{(n, 0), e_ζ} with n spanning null(J_cam) (one direction on a 7-joint arm, none on a
 6-joint one), and hard rows that move with q̇ only through J_cam — each of its variables is a clamp, in
-one compiled kernel (:func:`_decoupled_stage`, its certificates there); anywhere else stage 2 is the QP
-in z above (:meth:`QPController.second_stage`, the plain form of the kernel).
+one compiled kernel (:func:`_decoupled_stage`, its certificates there, its plain form beside it);
+anywhere else stage 2 is the QP in z above (:meth:`QPController.second_stage`, against which the tests
+also hold the kernel's answer).
 
 Building the problem and solving it are separate (:meth:`QPController.build`, :func:`solver.solve`), so
 a problem can be inspected, tested and benchmarked on its own; :meth:`QPController.decode` turns a

@@ -180,18 +180,21 @@ def feature_jacobian(J_1: np.ndarray, eps: np.ndarray, D: np.ndarray) -> tuple[n
     """(J_p, D J_p): the stacked pixel Jacobians at ε and the feature Jacobian Ĵ(ε) = D J_p (m×6) of features
     with pixel sensitivity D = ∂s/∂p (m×2n), from J_1 = J_p(1) (:func:`first_order_model`): L is linear in ε
     (:func:`interaction_matrix`), so point i's rows of J_p(ε) are ε_i J_1's in the columns of v and J_1's in
-    those of ω. The product by loops (numba's ``@`` binds BLAS, which cost a second of a first run's
-    compile and nothing at these sizes)."""
+    those of ω. The product by loops, a row of Ĵ in six accumulators: as fast as BLAS at these sizes, which
+    numba's ``@`` binds at a second of a first run's compile."""
     J_p = np.empty(J_1.shape)
     for k in range(J_1.shape[0]):
         e = eps[k // 2]
         for c in range(3):
             J_p[k, c], J_p[k, 3 + c] = e * J_1[k, c], J_1[k, 3 + c]
-    J_s = np.zeros((D.shape[0], 6))
+    J_s = np.empty((D.shape[0], 6))
     for a in range(D.shape[0]):
+        t0 = t1 = t2 = t3 = t4 = t5 = 0.0
         for k in range(D.shape[1]):
-            for c in range(6):
-                J_s[a, c] += D[a, k] * J_p[k, c]
+            d = D[a, k]
+            t0, t1, t2 = t0 + d * J_p[k, 0], t1 + d * J_p[k, 1], t2 + d * J_p[k, 2]
+            t3, t4, t5 = t3 + d * J_p[k, 3], t4 + d * J_p[k, 4], t5 + d * J_p[k, 5]
+        J_s[a, 0], J_s[a, 1], J_s[a, 2], J_s[a, 3], J_s[a, 4], J_s[a, 5] = t0, t1, t2, t3, t4, t5
     return J_p, J_s
 
 
@@ -213,13 +216,13 @@ def first_order_model(p: np.ndarray, K: np.ndarray, D: np.ndarray,
     d = np.empty(2 * n)
     for i in range(n):
         d[2 * i], d[2 * i + 1] = p[i, 0] - K[0, 2], p[i, 1] - K[1, 2]
-    s_f, J_R = np.zeros(m), np.zeros((m, 3))
+    s_f, J_R = np.empty(m), np.empty((m, 3))
     for a in range(m):
+        t, r0, r1, r2 = 0.0, 0.0, 0.0, 0.0
         for k in range(2 * n):
-            s_f[a] += D[a, k] * d[k]
-            for c in range(3):
-                J_R[a, c] += D[a, k] * J_1[k, 3 + c]
-        s_f[a] /= f
+            w = D[a, k]
+            t, r0, r1, r2 = t + w * d[k], r0 + w * J_1[k, 3], r1 + w * J_1[k, 4], r2 + w * J_1[k, 5]
+        s_f[a], J_R[a, 0], J_R[a, 1], J_R[a, 2] = t / f, r0, r1, r2
     return J_1, d, s_f, J_R
 
 
