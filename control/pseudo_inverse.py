@@ -9,8 +9,8 @@ the invariant spaces and cancels the zoom's own image motion in pixel IBVS. The 
 held to the lens's rate limit ḟ_max.
 
 Where Ĵ J_cam has full column rank by the SVD's rank cut, with a margin, the law is solved by Householder
-QR in one compiled kernel (:func:`_full_rank_law`); elsewhere (the literal three-point space's
-unobservable ω_z, fewer features than joints) by the SVD (:func:`least_squares`, its plain form)."""
+QR in one compiled kernel (:func:`_full_rank_law`, its plain form beside it); elsewhere (the literal
+three-point space's unobservable ω_z, fewer features than joints) by the SVD (:func:`least_squares`)."""
 
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ from scipy.linalg import lapack
 
 from .base import Command, StepInput
 from .gain import as_gain
-from .linalg import MARGIN, RANK_TOLERANCE, householder, product, ratio_bound, reflect
+from .linalg import MARGIN, RANK_TOLERANCE, householder, product, ratio_bound, reflect, svd_ratio_bound
 
 
 def least_squares(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -64,6 +64,19 @@ def _full_rank_law(J_s: np.ndarray, J_cam: np.ndarray, s: np.ndarray, s_f: np.nd
             t += R[i, k] * qdot[k]
         qdot[i] = -t / R[i, i]
     return qdot, True
+
+
+def _full_rank_law_reference(J_s: np.ndarray, J_cam: np.ndarray, s: np.ndarray, s_f: np.ndarray, gain: float,
+                             f_rate: float) -> tuple[np.ndarray, bool]:
+    """The plain form of :func:`_full_rank_law`: the certificate from A's singular values
+    (:func:`.linalg.svd_ratio_bound`), the solve by :func:`least_squares` (the SVD)."""
+    A = J_s.dot(J_cam)
+    m, n = A.shape
+    if m < n:
+        return np.zeros(n), False
+    if not svd_ratio_bound(A) >= MARGIN * RANK_TOLERANCE:
+        return np.zeros(n), False
+    return -least_squares(A, gain * s + s_f * f_rate), True
 
 
 @dataclass(frozen=True)

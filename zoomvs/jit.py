@@ -17,15 +17,12 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import os
-import sys
 import tempfile
 from pathlib import Path
 
 import numba
 import platformdirs
-from numba.core import event
 
-COMPILING = "zoomvs: compiling the control kernels for this machine (once per install, a few seconds)"
 
 
 def source_dirs() -> list[Path]:
@@ -68,27 +65,10 @@ def cache_dir(dirs: list[Path] | None = None, root: Path | None = None) -> Path 
     return None
 
 
-class _CompileNotice(event.Listener):
-    """Prints :data:`COMPILING` once to a terminal's stderr, when numba first compiles one of zoomvs's
-    kernels (a cold cache: a new install, an edit, another machine)."""
-
-    def __init__(self) -> None:
-        self.said = False
-
-    def on_start(self, ev: event.Event) -> None:
-        if not self.said and ev.data["dispatcher"].py_func.__module__.startswith("zoomvs") and sys.stderr.isatty():
-            self.said = True
-            print(COMPILING, file=sys.stderr, flush=True)
-
-    def on_end(self, ev: event.Event) -> None:
-        pass
-
-
 KERNEL_CACHE = cache_dir()  #: None where no cache folder can be written: the kernels then compile in every process
 if KERNEL_CACHE is not None:
     # numba/core/config.py sets its settings through globals() at import: its type information has none
     numba.config.CACHE_DIR = str(KERNEL_CACHE)  # type: ignore[attr-defined]
-event.register("numba:compile", _CompileNotice())
 
 
 def njit(*args, **options):
