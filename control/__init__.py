@@ -8,9 +8,9 @@
 """
 
 from .base import Command, Controller, StepInput
-from .gain import AdaptiveGain, FixedGain
-from .contract import Constraint, Objective
 from .constraints import JointLimits, LensLimits, VisibilityBarrier
+from .contract import Constraint, Objective
+from .gain import AdaptiveGain, FixedGain
 from .pseudo_inverse import PseudoInverseController, least_squares
 from .qp import QPController
 from .solver import QPError, QPProblem, check_solvers, solve

@@ -8,9 +8,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from ..jit import njit
 
 from ..errors import ConfigError
+from ..jit import njit
 from .base import StepInput
 from .layout import Layout
 

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 from scipy.linalg import solve_triangular
+
 from ..jit import njit
 
 #: singular values of A below this fraction of the largest are null-space directions (as in least_squares)

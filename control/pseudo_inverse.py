@@ -18,9 +18,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from ..jit import njit
 from scipy.linalg import lapack
 
+from ..jit import njit
 from .base import Command, StepInput
 from .gain import as_gain
 from .linalg import MARGIN, RANK_TOLERANCE, householder, product, ratio_bound, reflect, svd_ratio_bound

@@ -9,9 +9,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import lapack
-from ..jit import njit
 
 from ..errors import ConfigError
+from ..jit import njit
 from .base import StepInput
 from .gain import as_gain
 from .layout import Layout

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support import PAPER_POINTS
 
+from support import PAPER_POINTS
 from zoomvs.camera import ZoomCamera
 
 SYSTEM = Path(__file__).parent / "system"

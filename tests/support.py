@@ -22,7 +22,7 @@ def start_pose(d=(0.7, 0.3, -0.1), yaw=0.3) -> np.ndarray:
     return pose(R, -R @ np.array(d))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def run_experiment(name: str, controller: str | None = None, **overrides):
     """simulate() of a shipped experiment (cached per session), with its controller replaced and
     Scenario fields overridden."""

@@ -14,9 +14,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from .jit import njit
 
 from .errors import ConfigError, GeometryError
+from .jit import njit
 
 
 @dataclass(frozen=True)

@@ -21,11 +21,11 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
-from .jit import njit
 from scipy.linalg import cho_factor, cho_solve, cholesky, solve_triangular
 
 from .control.linalg import cholesky_solve
 from .errors import ConfigError
+from .jit import njit
 
 
 @dataclass(slots=True)

@@ -16,9 +16,10 @@ import re
 import secrets
 import socket
 import tempfile
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import IO, Iterator
+from typing import IO
 
 #: errors of open(O_TMPFILE) that mean "not supported here" (EISDIR: a kernel that predates it)
 _NO_TMPFILE = (errno.EOPNOTSUPP, errno.EISDIR, errno.EINVAL)

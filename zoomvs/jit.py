@@ -24,7 +24,6 @@ import numba
 import platformdirs
 
 
-
 def source_dirs() -> list[Path]:
     """The source folders of zoomvs and of zoomvs.control (``control/`` beside the package in a checkout)."""
     control = importlib.util.find_spec("zoomvs.control")

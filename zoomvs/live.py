@@ -34,7 +34,7 @@ class MeshcatServer:
         self.process: subprocess.Popen | None = None
         self.zmq_url = self.web_url = ""
 
-    def __enter__(self) -> "MeshcatServer":
+    def __enter__(self) -> MeshcatServer:
         command = [sys.executable, "-m", "zoomvs.meshcat_server", "--parent", str(os.getpid())]
         self.process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
                                         start_new_session=True)
@@ -81,7 +81,7 @@ class LiveView:
         self.server = MeshcatServer()
         self.trail: list[np.ndarray] = []
 
-    def __enter__(self) -> "LiveView":
+    def __enter__(self) -> LiveView:
         import meshcat
 
         from .replay import Recording, link_placements, robot_visuals, scene_commands

@@ -7,8 +7,9 @@ message that starts with ``where`` (the file and the key). Shared by experiment 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 

@@ -21,7 +21,6 @@ from scipy.linalg import lapack
 from .control import QPError, StepInput
 from .errors import GeometryError, TargetLost
 from .geometry import points_in_frame, pose_error
-from .jit import njit
 from .perception import Observation
 from .plant import Plant, has_joints
 from .runlog import Run, RunLog

@@ -12,12 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hostile import refused, snapshot, zoomvs
 from zoomvs.config import load_experiment
 from zoomvs.metrics import summarize
 from zoomvs.robot import robot_path
 from zoomvs.simulation import simulate
-
-from hostile import refused, snapshot, zoomvs
 
 pytestmark = pytest.mark.slow  # each input runs the zoomvs command in a subprocess
 

@@ -9,23 +9,22 @@ import json
 import os
 import sys
 import zipfile
+from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
 
 import numpy as np
 import numpy.lib.format as npy
 import pytest
 
+from hostile import refused
 from zoomvs import runlog_checks
 from zoomvs.config import load_experiment
-from zoomvs.metrics import summarize
 from zoomvs.errors import RunLogError
-from zoomvs.runlog import load_run, save_run
-from zoomvs.runlog import RunLog
+from zoomvs.metrics import summarize
+from zoomvs.runlog import RunLog, load_run, save_run
 from zoomvs.simulation import simulate
-
-from hostile import refused
 
 pytestmark = pytest.mark.slow  # each input runs the zoomvs command in a subprocess
 

@@ -11,11 +11,10 @@ from pathlib import Path
 
 import pytest
 
+from hostile import refused
 from zoomvs.cli import main
 from zoomvs.robot import robot_path
 from zoomvs.sweep.definition import _version
-
-from hostile import refused
 
 pytestmark = pytest.mark.slow  # each input runs the zoomvs command in a subprocess
 

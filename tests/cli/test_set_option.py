@@ -6,11 +6,10 @@ from pathlib import Path
 
 import pytest
 
+from hostile import refused
 from zoomvs.catalog import parse_value
 from zoomvs.cli import main
 from zoomvs.runlog import load_run
-
-from hostile import refused
 
 
 @pytest.mark.parametrize("text, value", [("5", 5), ("0.5", 0.5), ('"moment"', "moment"), ("moment", "moment"),

@@ -7,12 +7,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from hostile import refused
 from zoomvs.config import load_experiment
 from zoomvs.depth import AdaptiveDepth, DepthFilter, DepthObservation
 from zoomvs.errors import ConfigError
 from zoomvs.simulation import simulate, steady_error
-
-from hostile import refused
 
 SPACES = ["pixel", "moment", "three-point-angle"]
 

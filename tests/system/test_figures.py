@@ -7,10 +7,9 @@ import numpy as np
 import pytest
 from matplotlib.colors import to_hex
 
+from support import run_experiment
 from zoomvs import report
 from zoomvs.config import CONTROLLER_NAMES
-
-from support import run_experiment
 
 MAIN = "panda-qp-lens-limit"
 

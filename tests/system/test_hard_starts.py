@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from support import markdown_table
-
 from zoomvs.config import load_experiment
 from zoomvs.geometry import points_in_frame
 from zoomvs.sweep import InlineExecutor, Sweep, load_sweep, run_sweep, run_task, write_outputs

@@ -4,12 +4,11 @@ the δ margin once recovered and never leaves the joint limits; the pseudo-inver
 import numpy as np
 import pytest
 
+from support import markdown_table, run_experiment
 from zoomvs.cli import main
 from zoomvs.config import available_experiments, load_experiment
 from zoomvs.metrics import summarize
 from zoomvs.simulation import simulate
-
-from support import markdown_table, run_experiment
 
 ARM_EXPERIMENTS = [n for n in available_experiments() if load_experiment(n).robot is not None]
 #: the exact-sensing QP experiments (the noisy ones and the occlusion case have tests of their own)

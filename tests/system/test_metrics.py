@@ -6,19 +6,17 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from support import markdown_table, run_experiment, table_row
 from zoomvs.config import load_experiment
 from zoomvs.geometry import pose_error
-from zoomvs.metrics import (SETTLE_ROTATION, depth_scale, relative_depth_error, relative_depths, retreat, settle_tolerance,
-                            time_to_converge)
+from zoomvs.metrics import SETTLE_ROTATION, depth_scale, relative_depth_error, relative_depths, retreat, settle_tolerance, time_to_converge
 from zoomvs.report import comparison_table, side_by_side, summary_lines
 from zoomvs.runlog import Run, RunLog
-
-from support import markdown_table, run_experiment, table_row
 
 DT = 0.01
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _scenario(name):
     return load_experiment(name).scenario
 

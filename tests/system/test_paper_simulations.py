@@ -3,9 +3,8 @@
 import numpy as np
 import pytest
 
-from zoomvs.report import summary_lines
-
 from support import run_experiment
+from zoomvs.report import summary_lines
 
 OBSERVABLE = ["paper-sim1", "paper-sim2", "paper-sim3",
               "paper-sim1-moment", "paper-sim2-moment", "paper-sim3-moment"]

@@ -1,7 +1,6 @@
 """Realistic experiments: the Panda with the realistic camera and the torque-level arm converges and
 keeps every point it sees inside the margin; under pixel noise, zooming in buys precision."""
 
-import numpy as np
 
 from zoomvs.config import load_experiment
 from zoomvs.metrics import summarize

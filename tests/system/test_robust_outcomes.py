@@ -15,11 +15,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from support import run_experiment
 from zoomvs.config import load_experiment
 from zoomvs.metrics import summarize
 from zoomvs.simulation import simulate
-
-from support import run_experiment
 
 EPS = 1e-12
 

@@ -12,16 +12,15 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from support import run_experiment
 from zoomvs import simulation
 from zoomvs.config import load_experiment
 from zoomvs.control import Command
 from zoomvs.errors import ConfigError
-from zoomvs.metrics import summarize
 from zoomvs.geometry import points_in_frame, pose_error
+from zoomvs.metrics import summarize
 from zoomvs.scenario import Tolerances
 from zoomvs.simulation import RemainingMotion, _judge_pose, observe, simulate, step_input
-
-from support import run_experiment
 
 #: free camera, 6 DOF, the paper's target, start tilted 0.3 rad: (rotvec, goal position in the start camera).
 #: With the stop test ‖s̃‖ < 1e-6 alone the first ended 0.129 mm and the second 0.111 mm from the goal along

@@ -11,7 +11,6 @@ from concurrent.futures import ProcessPoolExecutor
 import pytest
 
 from support import markdown_table
-
 from zoomvs.cli import main
 from zoomvs.errors import ConfigError, ZoomvsError
 from zoomvs.sweep import InlineExecutor, load_results, load_sweep, run_sweep, wilson, write_failure_replays

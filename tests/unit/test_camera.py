@@ -1,12 +1,11 @@
 import numpy as np
 import pytest
 
+from support import PAPER_POINTS, start_pose
 from zoomvs.camera import ZoomCamera, pixel_jacobians
 from zoomvs.errors import ConfigError, GeometryError
 from zoomvs.geometry import integrate_body_twist, points_in_frame
 from zoomvs.spaces import PixelSpace, linearize
-
-from support import PAPER_POINTS, start_pose
 
 
 def test_intrinsics_follow_eq3(skewed_camera):

@@ -1,10 +1,9 @@
 import numpy as np
 import pytest
 
+from support import run_experiment
 from zoomvs.depth import AdaptiveDepth, DepthFilter, DepthObservation, TrueDepth, make_estimator
 from zoomvs.errors import ConfigError
-
-from support import run_experiment
 
 
 def test_prediction_error_term_identifies_the_depths_with_rich_motion():

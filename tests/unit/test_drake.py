@@ -26,12 +26,11 @@ if os.environ.get("ZOOMVS_REQUIRE_DRAKE"):
 else:
     pydrake = pytest.importorskip("pydrake")
 
+import example_robot_data  # noqa: E402
+import example_robot_data.robots_loader as rl  # noqa: E402
 from pydrake.multibody.parsing import Parser  # noqa: E402
 from pydrake.multibody.plant import MultibodyPlant  # noqa: E402
 from pydrake.multibody.tree import JacobianWrtVariable  # noqa: E402
-
-import example_robot_data  # noqa: E402
-import example_robot_data.robots_loader as rl  # noqa: E402
 
 from zoomvs.arm import ArmPlant  # noqa: E402
 from zoomvs.robot import load_robot  # noqa: E402

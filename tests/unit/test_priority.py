@@ -4,6 +4,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from test_qp import _inputs
 
 from zoomvs.config import load_experiment
 from zoomvs.control import AdaptiveGain, FixedGain, solve
@@ -11,8 +12,6 @@ from zoomvs.errors import ConfigError
 from zoomvs.metrics import summarize
 from zoomvs.simulation import simulate
 from zoomvs.sweep import load_sweep, overrides_of
-
-from test_qp import _inputs
 
 
 def _ablation_run(start_id: int, zoom: str, **controller):

@@ -3,13 +3,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from support import PAPER_POINTS, start_pose
 from zoomvs.camera import ZoomCamera
 from zoomvs.errors import ConfigError, GeometryError
 from zoomvs.geometry import integrate_body_twist, points_in_frame, pose, rot_z
 from zoomvs.spaces import linearize, make_space, normalized_condition
 from zoomvs.spaces.moment import normalized_points
-
-from support import PAPER_POINTS, start_pose
 
 ALL = ["three-point", "three-point-angle", "moment", "moment-angle", "pixel"]
 INVARIANT = ["three-point", "moment", "moment-angle"]

@@ -20,9 +20,9 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
-from ..jit import njit
 
 from ..camera import feature_jacobian, first_order_model
+from ..jit import njit
 
 
 class FeatureSpace(ABC):

@@ -53,9 +53,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from ..jit import njit
 
 from ..errors import ConfigError, GeometryError
+from ..jit import njit
 from .base import FeatureSpace, angle_last_error
 
 #: φ's weight in s. It does not change the pseudo-inverse step of a 4-DOF camera (φ is the only row that sees

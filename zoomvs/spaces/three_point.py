@@ -15,9 +15,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from ..jit import njit
 
 from ..errors import GeometryError
+from ..jit import njit
 from .base import FeatureSpace, angle_last_error
 
 

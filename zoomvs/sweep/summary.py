@@ -4,8 +4,9 @@ starts), its figure, and the files a finished sweep writes (:func:`write_outputs
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
