@@ -1,4 +1,4 @@
-"""The first-run notice: one line when numba compiles, none when nothing is compiled."""
+"""The first-run notice: one line when numba compiles, none when nothing is compiled, and never an error."""
 
 import io
 
@@ -27,3 +27,15 @@ def test_the_notice_is_one_line_at_the_first_compilation_and_none_without_one():
 
     assert first(1.0) == 2.0 and second(np.float64(2.0)) == 4.0
     assert stream.getvalue() == MESSAGE + "\n"
+
+
+def test_a_stream_that_cannot_be_written_does_not_stop_the_compilation():
+    stream = io.StringIO()
+    announce_compilation(stream)
+    stream.close()
+
+    @njit
+    def third(x):
+        return x - 1.0
+
+    assert third(1.0) == 0.0

@@ -16,21 +16,30 @@ MESSAGE = "zoomvs: compiling the numerical kernels for this machine, once (about
 
 
 class _Notice(event.Listener):
-    """Prints :data:`MESSAGE` at the first compilation (it stays registered: numba's broadcast iterates over
-    the listeners as it calls them)."""
+    """Prints :data:`MESSAGE` at the first compilation after it is armed. It stays registered (numba's
+    broadcast iterates over the listeners as it calls them), and a stream that cannot be written is
+    passed over: a notice never stops a compilation."""
 
-    def __init__(self, stream: TextIO) -> None:
-        self.stream, self.said = stream, False
+    def __init__(self) -> None:
+        self.stream: TextIO | None = None  #: None: sys.stderr as it is when the line is printed
+        self.armed = False
 
     def on_start(self, ev: event.Event) -> None:
-        if not self.said:
-            self.said = True
-            print(MESSAGE, file=self.stream, flush=True)
+        if self.armed:
+            self.armed = False
+            try:
+                print(MESSAGE, file=self.stream or sys.stderr, flush=True)
+            except (OSError, ValueError):  # closed or broken
+                pass
 
     def on_end(self, ev: event.Event) -> None:
         pass
 
 
+_NOTICE = _Notice()
+event.register("numba:compile", _NOTICE)
+
+
 def announce_compilation(stream: TextIO | None = None) -> None:
-    """Print :data:`MESSAGE` to ``stream`` (stderr) when numba first compiles something in this process."""
-    event.register("numba:compile", _Notice(sys.stderr if stream is None else stream))
+    """Print :data:`MESSAGE` to ``stream`` (stderr) when numba next compiles something in this process."""
+    _NOTICE.stream, _NOTICE.armed = stream, True
