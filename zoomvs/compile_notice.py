@@ -12,30 +12,37 @@ from typing import TextIO
 
 from numba.core import event
 
-MESSAGE = "zoomvs: compiling the numerical kernels for this machine, once (about 10 s; later runs load them)…"
+MESSAGE = "zoomvs: compiling the numerical kernels for this machine, once (about 15 s; later runs load them)…"
 
 
 class _Notice(event.Listener):
-    """Prints :data:`MESSAGE` at the first compilation (it stays registered: numba's broadcast iterates over
-    the listeners as it calls them)."""
+    """Prints :data:`MESSAGE` at the first compilation after it is armed. It stays registered (numba's
+    broadcast iterates over the listeners as it calls them), and a stream that cannot be written is
+    passed over: a notice never stops a compilation."""
 
-    def __init__(self, stream: TextIO) -> None:
-        self.stream, self.said = stream, False
+    def __init__(self) -> None:
+        self.stream: TextIO | None = None  #: None: sys.stderr as it is when the line is printed
+        self.armed = False
 
     def on_start(self, ev: event.Event) -> None:
-        if not self.said:
-            self.said = True
-            print(MESSAGE, file=self.stream, flush=True)
+        if self.armed:
+            self.armed = False
+            try:
+                print(MESSAGE, file=self.stream or sys.stderr, flush=True)
+            except (OSError, ValueError):  # closed or broken
+                pass
 
     def on_end(self, ev: event.Event) -> None:
         pass
 
 
+_NOTICE = _Notice()
+event.register("numba:compile", _NOTICE)
+
+
 def announce_compilation(stream: TextIO | None = None) -> None:
-    """Print :data:`MESSAGE` to ``stream`` when numba first compiles something in this process; by default
+    """Print :data:`MESSAGE` to ``stream`` when numba next compiles something in this process; by default
     to stderr where it is a terminal (someone is waiting; a log or a pipe gets no such line)."""
-    if stream is None:
-        if not sys.stderr.isatty():
-            return
-        stream = sys.stderr
-    event.register("numba:compile", _Notice(stream))
+    if stream is None and not sys.stderr.isatty():
+        return
+    _NOTICE.stream, _NOTICE.armed = stream, True
