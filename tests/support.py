@@ -54,7 +54,7 @@ def markdown_table(text: str, column: str | None = None) -> list[dict[str, str]]
             cells = [c.replace("\0", "|") for c in _cells(row)] if row.strip().startswith("|") else []
             if len(cells) != len(header):
                 break  # the table ends
-            rows.append(dict(zip(header, cells)))
+            rows.append(dict(zip(header, cells, strict=True)))
         return rows
     raise ValueError(f"no Markdown table{'' if column is None else f' with a column {column!r}'} in the text")
 

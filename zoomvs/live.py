@@ -126,7 +126,7 @@ class LiveView:
         send(SetTransform(plant.X_WC, _path(key, "camera")))
         send(SetTransform(np.diag([*frustum_scale(sc.f_goal, plant.f), 1.0]), _path(key, "camera", "frustum")))
         if self.links:
-            for geometry, X in zip(self.links, link_placements(self.model, self.visual, plant.q[None])[0]):
+            for geometry, X in zip(self.links, link_placements(self.model, self.visual, plant.q[None])[0], strict=True):
                 send(SetTransform(X, _path(key, "robot", geometry.name)))
         for i, shown in enumerate(sc.camera.inside(p)):
             send(SetProperty("visible", bool(shown), _path(key, "points", i, "inside")))

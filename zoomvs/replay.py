@@ -343,7 +343,7 @@ def run_commands(recording: Recording, depth: float, meshes: bool = True) -> lis
     """One run's robot (its link meshes unless ``meshes`` is false: the page clones them), camera, target
     points and camera path, under /zoomvs/<key>, at its first frame."""
     commands: list[Any] = []
-    for geometry, X_WG in zip(recording.links, recording.link_poses[0]):
+    for geometry, X_WG in zip(recording.links, recording.link_poses[0], strict=True):
         commands += _link_commands(recording.key, geometry, X_WG, meshes)
     commands += _camera_commands(recording, depth)
     commands += _point_commands(recording, depth)

@@ -266,7 +266,7 @@ def plot_camera_frames(run: Run, path: Path, count: int = 6) -> Path:
     fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 3.5 * rows + 0.8), sharex=True, sharey=True, squeeze=False,
                              layout="constrained")
     color = current_color(run)
-    for ax, k in zip(axes.flat, frames):
+    for ax, k in zip(axes.flat, frames, strict=False):  # a last row may have more panels than frames: hidden below
         _draw_image_frame(ax, run)
         ax.plot(log.p[:k + 1, :, 0], log.p[:k + 1, :, 1], color=color, lw=0.6, alpha=0.7)
         ax.plot(run.p_star[:, 0], run.p_star[:, 1], "*", color=COLORS["desired"], ms=11)
@@ -349,7 +349,7 @@ def plot_qp(run: Run, path: Path) -> Path:
     shown = [s for s in series if s[2].any() or s[0] == "active visibility rows"]
     zero = [name for name, _, values, _ in series if not values.any()]
     fig, axes = plt.subplots(len(shown), 1, figsize=(7.5, 1.2 + 1.5 * len(shown)), sharex=True, squeeze=False)
-    for ax, (_, label, values, kind) in zip(axes[:, 0], shown):
+    for ax, (_, label, values, kind) in zip(axes[:, 0], shown, strict=True):
         used = f"{'yes' if kind == 'flag' else 'non-zero'} {_duration(values > 0, log.t)}"
         if kind == "value":
             ax.plot(log.t, values, color=current_color(run), label=used)

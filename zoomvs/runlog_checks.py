@@ -188,7 +188,7 @@ def _numbers(path: Path, key: str, value: Any, shape: tuple[int | str, ...]) -> 
         array = np.array(value)
     except (ValueError, TypeError):  # ragged lists
         array = np.array(None)
-    fits = array.ndim == len(shape) and all(dim == want or (want == "n" and dim > 0) for dim, want in zip(array.shape, shape))
+    fits = array.ndim == len(shape) and all(dim == want or (want == "n" and dim > 0) for dim, want in zip(array.shape, shape, strict=True))
     if not (array.dtype.kind in "iuf" and fits and (np.abs(array) <= MAX_MAGNITUDE).all()):
         what = "a finite number" if shape == () else f"finite numbers of shape {_shape(shape)}"
         raise RunLogError(f"{path}: meta {key} must be {what} within ±{MAX_MAGNITUDE:g} (got {_short(value)})")
@@ -210,7 +210,7 @@ def _check_arrays(path: Path, headers: dict[str, tuple[tuple[int, ...], np.dtype
     for name, pattern in SHAPES.items():
         got = headers[name][0]
         if len(got) == len(pattern):
-            for symbol, dim in zip(pattern, got):
+            for symbol, dim in zip(pattern, got, strict=True):
                 if isinstance(symbol, str):
                     sizes.setdefault(symbol, dim)
         want = tuple(sizes.get(dim, dim) if isinstance(dim, str) else dim for dim in pattern)

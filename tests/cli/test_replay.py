@@ -29,10 +29,10 @@ from PIL import Image
 from zoomvs import files
 from zoomvs.cli import main
 from zoomvs.replay import baseline_logs, frame_indices, record_runs, scene_commands
-
-pytestmark = pytest.mark.slow  # whole runs, and the page in a headless browser
 from zoomvs.report import COLORS
 from zoomvs.runlog import load_run
+
+pytestmark = pytest.mark.slow  # whole runs, and the page in a headless browser
 
 SHORT_PANDA = 'extends = "panda-qp"\ncompare = []\n[run]\nt_max = 6.0\n'
 #: the main job's experiment with its baseline (compare = ["pseudo-inverse"]), cut short: the QP turns

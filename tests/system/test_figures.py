@@ -99,7 +99,7 @@ def test_the_camera_frames_have_axes_a_legend_and_distinct_colours(drawn, tmp_pa
     assert len(panels) == 6 and all(ax.axison for ax in panels)
     assert {ax.get_xlabel() for ax in panels} == {"u (px)", ""} and {ax.get_ylabel() for ax in panels} == {"v (px)", ""}
     (legend,) = fig.legends
-    colors = {text.get_text(): to_hex(handle.get_color()) for text, handle in zip(legend.get_texts(), legend.legend_handles)}
+    colors = {text.get_text(): to_hex(handle.get_color()) for text, handle in zip(legend.get_texts(), legend.legend_handles, strict=True)}
     assert colors["desired (f* = 20 mm)"] == report.COLORS["desired"]
     assert colors["current, in the image"] == report.COLORS["pseudo-inverse"]
     assert colors["current, outside the image"] == report.COLORS["outside"]

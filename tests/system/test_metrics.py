@@ -91,7 +91,7 @@ def _errors(name, translation_mm, rotation_mrad=None):
     rotation_mrad = np.zeros(len(translation_mm)) if rotation_mrad is None else rotation_mrad
     direction = np.ones(3) / np.sqrt(3)
     assert len(translation_mm) == len(rotation_mrad)
-    return _run(name, [_at(d * 1e-3 * direction, (0.0, r * 1e-3, 0.0)) for d, r in zip(translation_mm, rotation_mrad)])
+    return _run(name, [_at(d * 1e-3 * direction, (0.0, r * 1e-3, 0.0)) for d, r in zip(translation_mm, rotation_mrad, strict=True)])
 
 
 def test_time_to_converge_is_the_first_time_from_which_the_pose_stays_within_tolerance():

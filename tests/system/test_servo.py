@@ -33,7 +33,7 @@ def test_a_hand_written_free_camera_loop_converges_as_simulate_does():
     servo = Servo.from_scenario(sc)  # the plant's J_cam by default
     assert servo.nv == 4
     X, f = sc.X_start.copy(), sc.f_start
-    for k in range(int(40 / sc.dt)):
+    for k in range(int(40 / sc.dt)):  # noqa: B007 (k, the step that converged, is read after the loop)
         cmd = servo.step(Frame(_pixels(sc, X, f), f), f)
         X = integrate_body_twist(X, J_cam @ cmd.qdot, sc.dt)
         f = min(max(f + cmd.f_rate * sc.dt, sc.camera.f_range[0]), sc.camera.f_range[1])

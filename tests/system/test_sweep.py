@@ -348,7 +348,7 @@ def test_failed_runs_get_replay_pages_of_the_same_runs(tmp_path):
     pages = write_failure_replays(out, 3)
     names = ["controller=pseudo-inverse,start=0", "controller=pseudo-inverse,start=1", "controller=qp,start=0"]
     assert pages == [out / "replays" / f"{name}.html" for name in names]
-    for page, row in zip(pages, rows):
+    for page, row in zip(pages, rows, strict=False):  # 3 pages: the first 3 of the 4 failed runs
         text = page.read_text()
         assert text.startswith("<!DOCTYPE html>") and page.stat().st_size > 10_000
         assert f"<title>zoomvs replay: sweep o · {row['variant']} · start {row['start']} · timeout</title>" in text

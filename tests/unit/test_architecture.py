@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import ast
 import sys
+from itertools import pairwise
 from pathlib import Path
 
 if sys.version_info >= (3, 11):
@@ -137,7 +138,7 @@ def describe(graph: Graph, modules: dict[str, Path], component: list[str], root:
     """The component's modules, and its circles with where each import is written."""
     lines = [f"among {', '.join(component)}:"]
     for circle in circles(graph, component):
-        where = (f"{modules[a].relative_to(root).as_posix()}:{graph[a][b]}" for a, b in zip(circle, circle[1:]))
+        where = (f"{modules[a].relative_to(root).as_posix()}:{graph[a][b]}" for a, b in pairwise(circle))
         lines += ["    " + " → ".join(circle), "        imported at " + ", ".join(where)]
     return "\n".join(lines)
 

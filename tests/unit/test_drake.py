@@ -64,7 +64,7 @@ def drake_context(plant, robot, q, q_ref):
     positions = plant.GetPositions(context)
     for joint_name, value in q_ref.items():
         positions[plant.GetJointByName(joint_name).position_start()] = value
-    for joint_name, value in zip(list(robot.model.names)[1:], q):
+    for joint_name, value in zip(list(robot.model.names)[1:], q, strict=True):
         positions[plant.GetJointByName(joint_name).position_start()] = value
     plant.SetPositions(context, positions)
     return context

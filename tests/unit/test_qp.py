@@ -29,6 +29,11 @@ def _inputs(name="panda-qp-margin", count=1, seed=0, spread=0.15, f_range=(0.012
     return sc.controller, inputs
 
 
+def _objective(problem, x):
+    """The QP's objective ½ xᵀPx + qᵀx."""
+    return 0.5 * x @ problem.P @ x + problem.q @ x
+
+
 def test_daqp_solution_satisfies_the_constraints_to_1e_8():
     controller, inputs = _inputs(count=30)
     for inp in inputs:
@@ -48,10 +53,10 @@ def test_the_fallback_solver_answers_where_daqp_does_with_its_optimum():
     assert controller.solvers == ("daqp", "piqp")
     for inp in inputs:
         problem = controller.build(inp)
-        objective = lambda x: 0.5 * x @ problem.P @ x + problem.q @ x  # noqa: E731
         x_daqp = solve(problem, ("daqp",))[0]
         x_fallback = solve(problem, ("piqp",))[0]
-        assert abs(objective(x_fallback) - objective(x_daqp)) <= 1e-7 * (1.0 + abs(objective(x_daqp)))
+        best = _objective(problem, x_daqp)
+        assert abs(_objective(problem, x_fallback) - best) <= 1e-7 * (1.0 + abs(best))
 
 
 def test_start_inside_the_margin_uses_no_slack_and_a_violating_one_is_recovered_by_slack():

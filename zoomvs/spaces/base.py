@@ -66,7 +66,7 @@ class FeatureSpace(ABC):
         """s̃ = s − s* (spaces with angles wrap them)."""
         return s - s_star
 
-    def validate(self, p: np.ndarray, image: str) -> None:
+    def validate(self, p: np.ndarray, image: str) -> None:  # noqa: B027 (a hook: by default every p will do)
         """Raise :class:`~zoomvs.errors.GeometryError` if ``p`` is degenerate for this space."""
 
 

@@ -122,7 +122,7 @@ class Sweep:
     @property
     def variants(self) -> list[dict[str, Any]]:
         names = list(self.factors)
-        return [dict(zip(names, values)) for values in itertools.product(*(self.factors[n] for n in names))]
+        return [dict(zip(names, values, strict=True)) for values in itertools.product(*(self.factors[n] for n in names))]
 
     def runs_on(self, variant: dict[str, Any], start_id: int) -> bool:
         """Whether a start runs on a variant's base (a named start may name the bases it runs on)."""
@@ -239,7 +239,7 @@ def _starts(st: dict[str, Any], count: int | None, path: Path) -> list[dict[str,
     for low, high in (("rotvec_min", "rotvec_max"), ("position_min", "position_max")):
         if np.any(st[low] > st[high]):
             raise ConfigError(f"{path}: the start distribution cannot be sampled: starts.{low} > starts.{high} ({st[low].tolist()} > {st[high].tolist()})")
-        if not all(math.isfinite(b - a) for a, b in zip(st[low].tolist(), st[high].tolist())):
+        if not all(math.isfinite(b - a) for a, b in zip(st[low].tolist(), st[high].tolist(), strict=True)):
             raise ConfigError(f"{path}: the start distribution cannot be sampled: starts.{high} - starts.{low} overflows")
     if st["f_mm"][0] > st["f_mm"][1]:
         raise ConfigError(f"{path}: the start distribution cannot be sampled: starts.f_mm min > max ({st['f_mm'].tolist()})")

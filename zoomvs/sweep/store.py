@@ -131,7 +131,8 @@ def difference(header: dict[str, Any], sweep: Sweep) -> str | None:
         missing = [c for c in COLUMNS if not isinstance(recorded, list) or c not in recorded]
         return (f"was written before its rows had the columns {', '.join(missing)}" if missing
                 else "was written with other row columns")
-    for (name, digest), recorded in zip(sweep.files, header["files"]):
+    # strict=False: a store of a definition with other files records as many as it had; the digest below tells
+    for (name, digest), recorded in zip(sweep.files, header["files"], strict=False):
         if not (isinstance(recorded, list) and recorded[1:] == [digest]):
             return f"was written with another version of {name}"
     if header["digest"] == sweep.digest:
