@@ -45,7 +45,8 @@ def test_unknown_section_and_bad_value(tmp_path, capsys):
     _fails_with(capsys, ["run", str(_write(tmp_path, BASE + "[features]\nspace = 'affine'\n"))],
                 "features.space = 'affine' is not allowed; allowed: three-point, three-point-angle, moment, pixel")
     _fails_with(capsys, ["run", str(_write(tmp_path, BASE + "[run]\ndt = 'fast'\n"))], "run.dt must be a number (got 'fast')")
-    _fails_with(capsys, ["run", str(_write(tmp_path, "[scene]\npoints = [[0, 0, 1]]\n"))], "scene.points must be a list of at least 3 points")
+    _fails_with(capsys, ["run", str(_write(tmp_path, "[scene]\npoints = [[0, 0, 1]]\n"))],
+                "scene.points must be a list of at least 3 points")
 
 
 def test_missing_experiment_lists_the_experiments_groups_and_sweeps(capsys):

@@ -63,14 +63,16 @@ EXPERIMENTS = {
                          "cannot create the output folder afile/sub/paper-sim2: Not a directory"),
     "out in /proc": ({}, ["run", "paper-sim2", "--out", "/proc/1/x"], "cannot create the output folder /proc/1/x/paper-sim2"),
     "references repeat a point": ({"e.toml": 'extends = "paper-sim2"\n[features]\nreferences = [1, 1, 2]\n'}, ["run", "e.toml"],
-                                  "e.toml: features.references: three-point space: the references must be three distinct points (got 1, 1, 2)"),
+                                  "e.toml: features.references: three-point space: the references must be three distinct points "
+                                  "(got 1, 1, 2)"),
     "depth range reversed": ({"e.toml": 'extends = "paper-sim2"\n[depth]\ndepth_range = [10.0, 1.0]\n'}, ["run", "e.toml"],
                              "e.toml: [depth]: adaptive depth: depth_range must satisfy 0 < min < max (got [10, 1] m)"),
     "torque sub-step 1e-300": ({"e.toml": 'extends = "panda-realistic"\n[plant]\nsubstep_s = 1e-300\n'}, ["run", "e.toml"],
                                "e.toml: plant.substep_s = 1e-300 s must lie in [run.dt / 10,000, run.dt] = [1e-07, 0.001] s"),
     "bench steps 0": ({}, ["bench", "paper", "--steps", "0"],
                       "argument --steps: must be at least 1 (got 0) (see zoomvs bench --help)"),
-    "unknown command": ({}, ["nosuch"], "argument COMMAND: invalid choice: 'nosuch' (choose from 'run', 'list', 'bench', 'sweep', 'replay')"),
+    "unknown command": ({}, ["nosuch"],
+                        "argument COMMAND: invalid choice: 'nosuch' (choose from 'run', 'list', 'bench', 'sweep', 'replay')"),
 }
 
 

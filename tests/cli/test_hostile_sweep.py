@@ -125,7 +125,8 @@ CASES = {
                                   .replace("position_max = [0.9,", "position_max = [1.7e308,")}, [],
                                  "s.toml: the start distribution cannot be sampled: starts.position_max - starts.position_min overflows"),
     "f_mm outside the lens": ({"s.toml": _sweep("f_mm = [12.0, 16.0]", "f_mm = [40.0, 60.0]")}, [],
-                              "s.toml: starts.f_mm = [40.0, 60.0] mm is outside the lens range of the base experiment paper-sim2 ([5, 50] mm)"),
+                              "s.toml: starts.f_mm = [40.0, 60.0] mm is outside the lens range of the base experiment paper-sim2 "
+                              "([5, 50] mm)"),
     "run key nan": ({"s.toml": _sweep("t_max = 0.2", "t_max = nan")}, [], "s.toml: run.t_max must be a finite number (got nan)"),
     # named starts ([[start]])
     "named and drawn starts": ({"s.toml": NAMED + SWEEP[SWEEP.index("[starts]"):SWEEP.index("[run]")]}, [],
@@ -157,7 +158,8 @@ CASES = {
                                                             "paper-sim2.toml: start.f_mm = 60 mm is outside the lens range [5, 50] mm"),
     "named start out of reach": ({"s.toml": _named('"paper-sim2"', '"panda-qp"').replace("[0.3, 0.0, -0.2]", "[0.0, 0.0, 2.0]")}, [],
                                  "panda-qp.toml: [start]: the start camera pose is not reachable by panda within its joint limits"),
-    "named start out of reach, the way out": ({"s.toml": _named('"paper-sim2"', '"panda-qp"').replace("[0.3, 0.0, -0.2]", "[0.0, 0.0, 2.0]")}, [],
+    "named start out of reach, the way out": ({"s.toml": _named('"paper-sim2"', '"panda-qp"')
+                                                          .replace("[0.3, 0.0, -0.2]", "[0.0, 0.0, 2.0]")}, [],
                                               "give start[1] bases without 'panda-qp'"),
     "named start on another base": ({"s.toml": _named("f_mm = 12.0", 'f_mm = 12.0\nbases = ["panda-qp"]')}, [],
                                     "s.toml: start[1].bases: 'panda-qp' is not a base of this sweep (paper-sim2)"),
@@ -175,7 +177,8 @@ CASES = {
                              "s.toml: factors.base: value must be a string (got 3)"),
     "factor base nosuch": ({"s.toml": _named('base = "paper-sim2"\n', "").replace('depth = ["fixed"]', 'base = ["paper-sim2", "nosuch"]')},
                            [], "s.toml: base = 'nosuch': unknown experiment 'nosuch'"),
-    "factor base twice": ({"s.toml": _named('base = "paper-sim2"\n', "").replace('depth = ["fixed"]', 'base = ["paper-sim2", "paper-sim2"]')},
+    "factor base twice": ({"s.toml": _named('base = "paper-sim2"\n', "")
+                                     .replace('depth = ["fixed"]', 'base = ["paper-sim2", "paper-sim2"]')},
                           [], "s.toml: factors.base: value paper-sim2 is given twice"),
     "plant dofs 5": ({"s.toml": NAMED + "[plant]\ndofs = 5\n"}, [], "s.toml: plant.dofs must be one of 4, 6 (got 5)"),
     "controller gain nan": ({"s.toml": NAMED + "[controller]\ngain = nan\n"}, [], "s.toml: controller.gain"),

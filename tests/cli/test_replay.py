@@ -231,9 +231,15 @@ def _no_network(browser: DevTools) -> None:
 POSES = """(() => {
   const out = {};
   for (const run of RUNS.runs) {
-    const at = (path) => { const o = viewer.scene_tree.find(["zoomvs", run.key, ...path]).object; o.updateMatrixWorld(true); return Array.from(o.matrixWorld.elements); };
+    const at = (path) => {
+      const o = viewer.scene_tree.find(["zoomvs", run.key, ...path]).object;
+      o.updateMatrixWorld(true);
+      return Array.from(o.matrixWorld.elements);
+    };
     let meshes = 0;
-    viewer.scene_tree.find(["zoomvs", run.key, "robot"]).object.traverse((o) => { if (o.isMesh && o.geometry.attributes.position.count > 0) meshes++; });
+    viewer.scene_tree.find(["zoomvs", run.key, "robot"]).object.traverse((o) => {
+      if (o.isMesh && o.geometry.attributes.position.count > 0) meshes++;
+    });
     out[run.key] = { links: Object.fromEntries(run.links.map((name) => [name, at(["robot", name])])), camera: at(["camera"]), meshes };
   }
   return out;
@@ -285,14 +291,16 @@ def test_both_controllers_in_one_page(browser, panda_log, baseline_log, panda_re
     legend = browser.evaluate('document.getElementById("zoomvs-legend").innerText')
     panel_legend = browser.evaluate('document.getElementById("zoomvs-panel-legend").innerText')
     hidden_meshcat = browser.evaluate('["Grid", "Axes"].map((name) => viewer.scene_tree.find([name]).object.visible)')
-    floor = browser.evaluate('(() => { const box = new MeshCat.THREE.Box3().setFromObject(viewer.scene_tree.find(["zoomvs", "floor"]).object); return [box.min.y, box.max.y]; })()')
+    floor = browser.evaluate('(() => { const box = new MeshCat.THREE.Box3()'
+                             '.setFromObject(viewer.scene_tree.find(["zoomvs", "floor"]).object); return [box.min.y, box.max.y]; })()')
     late = _open_at(browser, panda_replay, 5.5)
     poses_late = browser.evaluate(POSES)
 
     # both robots and cameras move: every run's hand and camera are elsewhere at 5.5 s than at 2 s
     for key in ("qp", "pseudo-inverse"):
         early_pose, late_pose = poses_early[key], poses_late[key]
-        for a, b in ((early_pose["camera"], late_pose["camera"]), (early_pose["links"]["panda_hand_0"], late_pose["links"]["panda_hand_0"])):
+        for a, b in ((early_pose["camera"], late_pose["camera"]),
+                     (early_pose["links"]["panda_hand_0"], late_pose["links"]["panda_hand_0"])):
             assert np.abs(np.subtract(a, b)).max() > 1e-3, key
     # the two runs differ: the ghost is not the run drawn twice
     assert np.abs(np.subtract(poses_early["qp"]["camera"], poses_early["pseudo-inverse"]["camera"])).max() > 1e-3

@@ -96,8 +96,10 @@ def test_with_a_wrong_intrinsics_model_pixel_ibvs_reaches_the_goal_only_at_the_d
 
 @pytest.mark.parametrize("sensing, message", [
     ("pixel_noise_px = -0.1", "sensing.pixel_noise_px must be non-negative (got -0.1)"),
-    ("camera_rate_hz = 200.0", "sensing.camera_rate_hz = 200 must be in (0, 100] Hz: the camera cannot be faster than the control rate 1/dt"),
-    ("camera_rate_hz = 30.0\nlatency_s = 0.05", "sensing.latency_s = 0.05 s is not a whole number of frames at 30 Hz (1.5 frames); give a multiple of 0.0333333 s"),
+    ("camera_rate_hz = 200.0",
+     "sensing.camera_rate_hz = 200 must be in (0, 100] Hz: the camera cannot be faster than the control rate 1/dt"),
+    ("camera_rate_hz = 30.0\nlatency_s = 0.05",
+     "sensing.latency_s = 0.05 s is not a whole number of frames at 30 Hz (1.5 frames); give a multiple of 0.0333333 s"),
     ('between_frames = "guess"', "sensing.between_frames = 'guess' is not allowed; allowed: hold, predict"),
 ])
 def test_bad_sensing_is_refused(tmp_path, capsys, sensing, message):

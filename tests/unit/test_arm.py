@@ -134,7 +134,8 @@ def test_home_outside_the_joint_limits(tmp_path, capsys):
 
 def test_empty_lens_range(tmp_path, capsys):
     path = _robot_file(tmp_path, **{"f_range_mm = [5.0, 50.0]": "f_range_mm = [20.0, 20.0]"})
-    _fails(capsys, ["run", _experiment_with_robot(tmp_path, str(path))], "the lens range f_range_mm must satisfy 0 < min < max (got [20, 20] mm)")
+    _fails(capsys, ["run", _experiment_with_robot(tmp_path, str(path))],
+           "the lens range f_range_mm must satisfy 0 < min < max (got [20, 20] mm)")
 
 
 def test_solver_that_is_not_installed(tmp_path, capsys):

@@ -52,7 +52,8 @@ def test_zoom_jacobian_matches_finite_differences(skewed_camera):
 def test_static_points_move_as_minus_v_minus_omega_cross_p():
     X, xi, h = start_pose(), np.array([0.1, -0.2, 0.05, 0.3, -0.1, 0.2]), 1e-6
     P = points_in_frame(X, PAPER_POINTS)
-    dP = (points_in_frame(integrate_body_twist(X, xi, h), PAPER_POINTS) - points_in_frame(integrate_body_twist(X, xi, -h), PAPER_POINTS)) / (2 * h)
+    dP = (points_in_frame(integrate_body_twist(X, xi, h), PAPER_POINTS)
+          - points_in_frame(integrate_body_twist(X, xi, -h), PAPER_POINTS)) / (2 * h)
     assert np.allclose(dP, -xi[:3] - np.cross(xi[3:], P), atol=1e-7)
 
 

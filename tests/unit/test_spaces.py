@@ -191,7 +191,8 @@ def test_collinear_reference_points_are_reported_with_indices_and_condition():
     points = PAPER_POINTS.copy()
     points[2] = points[0] + 0.5 * (points[1] - points[0]) + [1e-4, 0.0, 0.0]  # point 3 nearly on segment 1–2
     p, _ = _image(ZoomCamera(), np.eye(4), 0.012, points)
-    with pytest.raises(GeometryError, match=r"reference points 1, 2, 3 are collinear or nearly so in the desired image \(condition number [0-9.e+]+ > 100\)"):
+    with pytest.raises(GeometryError, match=r"reference points 1, 2, 3 are collinear or nearly so in the desired image "
+                                            r"\(condition number [0-9.e+]+ > 100\)"):
         make_space("three-point").validate(p, "desired")
     assert normalized_condition(p[:3]) > 100
     assert normalized_condition(np.array([[0, 0, 1], [1, 0, 1], [0.5, np.sqrt(3) / 2, 1]])) == pytest.approx(1.0)
