@@ -271,7 +271,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--view", action="store_true", help="show the run live in meshcat (served on 127.0.0.1)")
     run.add_argument("--speed", type=float, default=1.0,
                      help="live view pace, × real time: a finite number ≥ 0 (0: as fast as possible; default 1)")
-    run.add_argument("--replay", metavar="FILE", help="also write a standalone replay page (HTML) of the run and of the controllers it compares with")
+    run.add_argument("--replay", metavar="FILE",
+                     help="also write a standalone replay page (HTML) of the run and of the controllers it compares with")
     run.add_argument("--set", action="append", type=_setting, default=[], metavar="SECTION.KEY=VALUE",
                      help=SET_HELP + "; applies to every run: the compared controllers' and a group's too")
     run.set_defaults(func=cmd_run)

@@ -127,7 +127,8 @@ def plot_image(run: Run, path: Path) -> Path:
     ax.plot(log.p[:, :, 0], log.p[:, :, 1], color=current_color(run), lw=0.8)
     ax.plot([], [], color=current_color(run), lw=0.8, label="trajectory")
     ax.plot(log.p[0, :, 0], log.p[0, :, 1], "^", color=COLORS["start"], label="start")
-    ax.plot(run.p_star[:, 0], run.p_star[:, 1], "*", color=COLORS["desired"], ms=11, label=f"desired (f* = {run.scenario.f_goal * 1e3:g} mm)")
+    ax.plot(run.p_star[:, 0], run.p_star[:, 1], "*", color=COLORS["desired"], ms=11,
+            label=f"desired (f* = {run.scenario.f_goal * 1e3:g} mm)")
     goal = _goal_at(run, log.f[-1])
     if goal is not None:
         ax.plot(goal[:, 0], goal[:, 1], "*", mfc="none", color=COLORS["desired"], ms=14,
@@ -170,12 +171,14 @@ def plot_pose_error(run: Run, path: Path) -> Path:
     a.axhline(tol_t * 1e3, color=COLORS["limit"], ls="--", lw=1, label=f"converged: {tol_t * 1e3:.3g} mm")
     _log_error(b, t, [e["angle"] for e in errors], ROTATION_FLOOR_RAD, color=current_color(run), lw=2.5, label="total angle")
     _log_error(b, t, [e["yaw"] for e in errors], ROTATION_FLOOR_RAD, color=AXIS_COLORS[2], lw=1, ls=DASHED, label="about z (|yaw|)")
-    _log_error(b, t, [e["tilt"] for e in errors], ROTATION_FLOOR_RAD, color=AXIS_COLORS[0], lw=1, ls=DASHED, label="tilt of the optical axis")
+    _log_error(b, t, [e["tilt"] for e in errors], ROTATION_FLOOR_RAD, color=AXIS_COLORS[0], lw=1, ls=DASHED,
+               label="tilt of the optical axis")
     b.axhline(tol_r, color=COLORS["limit"], ls="--", lw=1, label=f"converged: {tol_r * 1e3:g} mrad")
     for ax, floor, unit in ((a, TRANSLATION_FLOOR_MM, "mm"), (b, ROTATION_FLOOR_RAD, "rad")):
         ax.set_yscale("log")
         ax.set_ylim(bottom=floor)
-        ax.text(0.01, 0.02, f"smaller than {_power(floor)} {unit}: drawn on the axis", transform=ax.transAxes, fontsize=7, color=COLORS["limit"])
+        ax.text(0.01, 0.02, f"smaller than {_power(floor)} {unit}: drawn on the axis", transform=ax.transAxes, fontsize=7,
+                color=COLORS["limit"])
         if settled is not None:
             ax.axvline(settled, color=COLORS["limit"], ls=":", lw=1)
     if settled is not None:
@@ -260,7 +263,8 @@ def plot_camera_frames(run: Run, path: Path, count: int = 6) -> Path:
     controller's colour inside the image, red outside)."""
     cam, log = run.scenario.camera, run.log
     last = len(log.t) - 1
-    frames = np.unique(np.r_[0, np.geomspace(min(50, last) or 1, max(last, 1), count - 1)].round().astype(int)) if last else np.zeros(1, int)
+    frames = (np.unique(np.r_[0, np.geomspace(min(50, last) or 1, max(last, 1), count - 1)].round().astype(int)) if last
+              else np.zeros(1, int))
     cols = min(3, len(frames))
     rows = -(-len(frames) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 3.5 * rows + 0.8), sharex=True, sharey=True, squeeze=False,
@@ -292,7 +296,8 @@ def plot_camera_frames(run: Run, path: Path, count: int = 6) -> Path:
                Line2D([], [], ls="", marker="o", color=color, ms=5, label="current, in the image"),
                Line2D([], [], ls="", marker="o", color=COLORS["outside"], ms=5, label="current, outside the image")]
     if any(_goal_at(run, log.f[k]) is not None for k in frames):
-        handles.append(Line2D([], [], ls="", marker="*", mfc="none", color=COLORS["desired"], ms=13, label="goal pose seen at the panel's f"))
+        handles.append(Line2D([], [], ls="", marker="*", mfc="none", color=COLORS["desired"], ms=13,
+                              label="goal pose seen at the panel's f"))
     fig.legend(handles=handles, loc="outside lower center", ncol=4, fontsize=8, frameon=False)
     fig.suptitle(_title(run, "the camera image"), fontsize=10)
     return save_figure(fig, path)
@@ -313,7 +318,8 @@ def plot_zoom_rate(run: Run, path: Path) -> Path:
     limit = run.scenario.f_rate_max * 1e3
     if np.isfinite(limit):
         for sign in (1, -1):
-            ax.axhline(sign * limit, color=COLORS["limit"], ls="--", lw=1, label=f"±ḟ_max = {limit:g} mm/s (rate limit)" if sign > 0 else None)
+            ax.axhline(sign * limit, color=COLORS["limit"], ls="--", lw=1,
+                       label=f"±ḟ_max = {limit:g} mm/s (rate limit)" if sign > 0 else None)
         ax.set_ylim(-1.1 * limit, 1.1 * limit)
     floor = f"|ḟ| < {_power(ZOOM_RATE_RESOLUTION * 1e3)} mm/s drawn as 0"
     what = f"zoom rate: 0 throughout ({floor})" if not rate.any() else f"zoom rate ({floor})"
@@ -402,7 +408,8 @@ def summary_lines(summary: dict[str, Any], paper: dict[str, Any] | None) -> list
     """The run summary as text lines (printed by the CLI, embedded in the report)."""
     fin, rep = summary["final"], summary["at_report_time"]
     lines = [
-        f"experiment      {summary['name']}  ({summary['controller']} controller, {summary['space']} space, {summary['estimator']} depth, zoom {summary['zoom']}, dt {summary['dt']:g} s)",
+        f"experiment      {summary['name']}  ({summary['controller']} controller, {summary['space']} space, "
+        f"{summary['estimator']} depth, zoom {summary['zoom']}, dt {summary['dt']:g} s)",
         f"outcome         {summary['outcome']}{' (success)' if summary['success'] else ' (FAILURE)'}: {summary['message']}",
         f"steps / time    {summary['steps']} steps, {summary['time_s']:.2f} s simulated, {summary['wall_time_s']:.3f} s wall",
         f"final error     |x| {fin['err_x_mm']:.4g} mm  |y| {fin['err_y_mm']:.4g} mm  |z| {fin['err_z_mm']:.4g} mm  "
@@ -417,9 +424,12 @@ def summary_lines(summary: dict[str, Any], paper: dict[str, Any] | None) -> list
            f"time to converge – (the pose did not stay within {_settle(summary)} to the end)"),
         f"visibility      min δ = {summary['min_delta_px']:.1f} px; points outside the image for {summary['time_outside_image_s']:.2f} s "
         f"({summary['points_outside_at_start']} outside at the start); δ < δ_min for {_fmt(summary['time_outside_margin_s'])} s",
-        f"depth estimate  max |Ẑ − Z| = {summary['final_depth_error_max_mm']:.3g} mm at the end ({summary['initial_depth_error_max_mm']:.3g} mm at the start); "
-        f"relative depths Ẑ/mean Ẑ within {summary['final_relative_depth_error_max_pct']:.2g} % of Z/mean Z ({summary['initial_relative_depth_error_max_pct']:.2g} % at the start); "
-        f"common scale mean Ẑ / mean Z = {summary['final_depth_scale']:.3f}" + ("" if summary["depth_scale_observable"] else " (unobservable in this space)"),
+        f"depth estimate  max |Ẑ − Z| = {summary['final_depth_error_max_mm']:.3g} mm at the end "
+        f"({summary['initial_depth_error_max_mm']:.3g} mm at the start); "
+        f"relative depths Ẑ/mean Ẑ within {summary['final_relative_depth_error_max_pct']:.2g} % of Z/mean Z "
+        f"({summary['initial_relative_depth_error_max_pct']:.2g} % at the start); "
+        f"common scale mean Ẑ / mean Z = {summary['final_depth_scale']:.3f}"
+        + ("" if summary["depth_scale_observable"] else " (unobservable in this space)"),
     ]
     if summary["joints"] is not None:
         j = summary["joints"]
@@ -492,14 +502,16 @@ def side_by_side(summaries: list[dict[str, Any]]) -> str:
     rows = [
         ("outcome", lambda s: s["outcome"]),
         ("time (s)", lambda s: f"{s['time_s']:.2f}"),
-        ("final error in x, y, z (mm, absolute)", lambda s: f"{s['final']['err_x_mm']:.3g}, {s['final']['err_y_mm']:.3g}, {s['final']['err_z_mm']:.3g}"),
+        ("final error in x, y, z (mm, absolute)",
+         lambda s: f"{s['final']['err_x_mm']:.3g}, {s['final']['err_y_mm']:.3g}, {s['final']['err_z_mm']:.3g}"),
         ("final rotation error (rad)", lambda s: f"{s['final']['rotation_rad']:.2g}"),
         ("time to converge (s)", lambda s: _seconds(s["time_to_converge_s"], "")),
         ("retreat (mm)", lambda s: f"{s['retreat_mm']:.3g}"),
         ("min δ (px)", lambda s: f"{s['min_delta_px']:.1f}"),
         ("time with a point outside the image (s)", lambda s: f"{s['time_outside_image_s']:.2f}"),
         ("time inside the δ_min margin (s)", lambda s: _fmt(s["time_outside_margin_s"])),
-        ("smallest joint-limit margin (rad)", lambda s: f"{s['joints']['min_margin_rad']:.3g} ({s['joints']['closest_joint']})" if s["joints"] else "–"),
+        ("smallest joint-limit margin (rad)",
+         lambda s: f"{s['joints']['min_margin_rad']:.3g} ({s['joints']['closest_joint']})" if s["joints"] else "–"),
         ("steps outside the joint limits", lambda s: str(s["joints"]["steps_outside_limits"]) if s["joints"] else "–"),
         ("peak joint speed / limit", lambda s: f"{s['joints']['max_speed_ratio']:.2f}" if s["joints"] else "–"),
         ("final f (mm)", lambda s: f"{s['final']['f_mm']:.2f}"),
@@ -515,7 +527,8 @@ def side_by_side(summaries: list[dict[str, Any]]) -> str:
 def comparison_table(rows: list[tuple[dict[str, Any], dict[str, Any] | None]]) -> str:
     """Markdown table of several runs, with the paper's figures where the run reproduces one."""
     head = ("| experiment | space | depth | outcome | t end (s) | \\|x\\| mm | \\|y\\| mm | \\|z\\| mm | yaw (rad) | final f (mm) "
-            "| retreat (mm) | time to converge (s) | min δ (px) | outside (s) | at 22 s: \\|x\\|, \\|y\\|, \\|z\\| mm | wall (s) | paper \\|x\\|, \\|y\\|, \\|z\\| mm; f |")
+            "| retreat (mm) | time to converge (s) | min δ (px) | outside (s) | at 22 s: \\|x\\|, \\|y\\|, \\|z\\| mm | wall (s) "
+            "| paper \\|x\\|, \\|y\\|, \\|z\\| mm; f |")
     lines = [head, "|" + "---|" * (head.count("|") - head.count("\\|") - 1)]
     for s, paper in rows:
         fin, rep = s["final"], s["at_report_time"]
@@ -526,6 +539,7 @@ def comparison_table(rows: list[tuple[dict[str, Any], dict[str, Any] | None]]) -
             ref = f"{e[0]:g}, {e[1]:g}, {e[2]:g}; {_fmt(paper.get('final_f_mm'))}"
         lines.append(f"| {s['name']} | {s['space']} | {s['estimator']} | {s['outcome']} | {s['time_s']:.2f} | "
                      f"{fin['err_x_mm']:.2g} | {fin['err_y_mm']:.2g} | {fin['err_z_mm']:.2g} | {fin['yaw_rad']:.2g} | "
-                     f"{fin['f_mm']:.2f} | {s['retreat_mm']:.3g} | {_seconds(s['time_to_converge_s'], '')} | {s['min_delta_px']:.1f} | {s['time_outside_image_s']:.2f} | {at} | "
+                     f"{fin['f_mm']:.2f} | {s['retreat_mm']:.3g} | {_seconds(s['time_to_converge_s'], '')} | "
+                     f"{s['min_delta_px']:.1f} | {s['time_outside_image_s']:.2f} | {at} | "
                      f"{s['wall_time_s']:.2f} | {ref} |")
     return "\n".join(lines)

@@ -238,7 +238,8 @@ def _starts(st: dict[str, Any], count: int | None, path: Path) -> list[dict[str,
         raise ConfigError(f"{key} must be from 1 to {MAX_STARTS} (got {n})")
     for low, high in (("rotvec_min", "rotvec_max"), ("position_min", "position_max")):
         if np.any(st[low] > st[high]):
-            raise ConfigError(f"{path}: the start distribution cannot be sampled: starts.{low} > starts.{high} ({st[low].tolist()} > {st[high].tolist()})")
+            raise ConfigError(f"{path}: the start distribution cannot be sampled: starts.{low} > starts.{high} "
+                              f"({st[low].tolist()} > {st[high].tolist()})")
         if not all(math.isfinite(b - a) for a, b in zip(st[low].tolist(), st[high].tolist(), strict=True)):
             raise ConfigError(f"{path}: the start distribution cannot be sampled: starts.{high} - starts.{low} overflows")
     if st["f_mm"][0] > st["f_mm"][1]:
