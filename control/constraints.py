@@ -5,7 +5,7 @@ of the lens. Each can be left out of a controller (the ablations do)."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -99,6 +99,10 @@ class JointLimits:
     q_max: np.ndarray
     v_max: np.ndarray
     gain: float = 0.5  #: β ∈ (0, 1]: the fraction of the remaining range one step may use
+    # derived in __post_init__: the rows (q_min, q_max), (−v_max, 0) and (0, v_max) of _joint_bounds
+    _limits: np.ndarray = field(init=False, repr=False, compare=False)
+    _floor: np.ndarray = field(init=False, repr=False, compare=False)
+    _ceiling: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_limits", np.array((self.q_min, self.q_max)))

@@ -19,6 +19,7 @@ backwards into the slow-down (``hard-starts``). Any real camera or arm rate-limi
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from ..errors import ConfigError
@@ -66,7 +67,11 @@ class AdaptiveGain:
         return gain if self.rise_time == 0.0 else gain * -math.expm1(-t / self.rise_time)
 
 
-def as_gain(gain) -> FixedGain | AdaptiveGain:
+#: λ(‖e‖, t) (1/s): FixedGain, AdaptiveGain, or any callable of the error's norm and the time
+GainSchedule = Callable[[float, float], float]
+
+
+def as_gain(gain: float | GainSchedule) -> GainSchedule:
     """A gain schedule: ``gain`` itself if it is one (a callable), else the fixed λ = ``gain``."""
     return gain if callable(gain) else FixedGain(float(gain))
 

@@ -21,8 +21,9 @@ import numpy as np
 from scipy.linalg import lapack
 
 from ..jit import njit
+from ..zoom import FixedZoom, ZoomRule
 from .base import Command, StepInput
-from .gain import as_gain
+from .gain import GainSchedule, as_gain
 from .linalg import MARGIN, RANK_TOLERANCE, householder, product, ratio_bound, reflect, svd_ratio_bound
 
 
@@ -81,8 +82,8 @@ def _full_rank_law_reference(J_s: np.ndarray, J_cam: np.ndarray, s: np.ndarray, 
 
 @dataclass(frozen=True)
 class PseudoInverseController:
-    gain: object  #: λ (1/s), or a schedule λ(‖s̃‖, t) (:mod:`.gain`)
-    zoom: object  #: zoom policy with next_focal_length(f, δ, dt, f_range, f_home)
+    gain: float | GainSchedule  #: λ (1/s), or a schedule λ(‖s̃‖, t) (:mod:`.gain`); a schedule after __post_init__
+    zoom: ZoomRule | FixedZoom  #: zoom policy with next_focal_length(f, δ, dt, f_range, f_home)
     f_range: tuple[float, float]  #: lens range (m)
     f_rate_max: float = math.inf  #: the lens's zoom-rate limit |ḟ| ≤ ḟ_max (m/s)
     name: str = "pseudo-inverse"
@@ -93,8 +94,9 @@ class PseudoInverseController:
     def command(self, inp: StepInput) -> Command:
         f_next = self.zoom.next_focal_length(inp.f, inp.delta, inp.dt, self.f_range, inp.f_home)
         f_rate = min(max((f_next - inp.f) / inp.dt, -self.f_rate_max), self.f_rate_max)
-        s = inp.s_tilde
-        gain = self.gain(math.sqrt(s.dot(s)), inp.t)
+        s, schedule = inp.s_tilde, self.gain
+        assert callable(schedule)  # __post_init__ made it a schedule
+        gain = schedule(math.sqrt(s.dot(s)), inp.t)
         qdot, solved = _full_rank_law(inp.J_s, inp.J_cam, s, inp.s_f, gain, f_rate)
         if not solved:
             qdot = -least_squares(inp.J_s.dot(inp.J_cam), gain * s + inp.s_f * f_rate)

@@ -256,7 +256,8 @@ class QPController:
     priority: str = "strict"  #: "strict" (lexicographic, two stages) or "weighted" (one weighted sum)
     name: str = "qp"
     _layout: Layout | None = field(default=None, repr=False)
-    _stage_two: tuple | None = field(default=None, repr=False, compare=False)  #: (H₂, c₂): stage 2's terms, this step
+    #: (H₂, c₂): stage 2's terms, this step
+    _stage_two: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
     #: the objective terms by where :meth:`build` adds them: (both stages, stage 1 or the weighted sum, stage 2)
     _terms: tuple = field(init=False, repr=False, compare=False)
     _families: tuple = field(init=False, repr=False, compare=False)  #: :attr:`constraints`
@@ -307,18 +308,20 @@ class QPController:
         for term in first:
             term.contribute(H, c, inp, lay)
         box = _box_template(lay.nx, lay.sigma).copy()  # rows lb, ub
-        G = h = None
+        G: np.ndarray | None = None
+        h: np.ndarray | None = None
         for family in self._families:
             rows = family.constrain(box, inp, lay)
             if rows is not None:
-                G, h = rows if G is None else (np.concatenate((G, rows[0])), np.concatenate((h, rows[1])))
+                G, h = rows if G is None or h is None else (np.concatenate((G, rows[0])), np.concatenate((h, rows[1])))
         return QPProblem(H, c, G, h, box[0], box[1])
 
     def decoupled_stage(self, problem: QPProblem, x1: np.ndarray, inp: StepInput) -> np.ndarray | None:
         """x of the strict problem (after :meth:`build` of the same step) from stage 1's x₁* in closed form
         (:func:`_decoupled_stage`), or None where stage 2 does not decouple (then :meth:`second_stage`)."""
-        lay = self._layout
-        H2, c2 = self._stage_two
+        lay, stage_two = self._layout, self._stage_two
+        assert lay is not None and stage_two is not None  # build() of this step, strict priorities
+        H2, c2 = stage_two
         G, h = (problem.G, problem.h) if problem.G is not None else (np.empty((0, lay.nx)), np.empty(0))
         x = x1.copy()
         decoupled = _decoupled_stage(inp.J_cam, inp.J_s, inp.s_f, inp.f, H2, c2, x1, problem.lb, problem.ub, G, h,
@@ -329,7 +332,9 @@ class QPController:
         """Stage 2 of the strict problem (after :meth:`build` of the same step) as a QP in z, x = x₁* + N z,
         with N; None if A leaves no freedom. With H₂, c₂ stage 2's terms: P = Nᵀ H₂ N and
         q = Nᵀ (H₂ x₁* + c₂) (the gradient at x₁*; σ is kept, so only the (q̇, ζ) rows of H₂ x₁* + c₂ enter)."""
-        lay = self._layout
+        lay, stage_two = self._layout, self._stage_two
+        assert lay is not None and stage_two is not None  # build() of this step, strict priorities
+        assert problem.lb is not None and problem.ub is not None  # build() gives the box
         nz = lay.nv + 1
         lb, ub = problem.lb[:nz], problem.ub[:nz]
         feature = next(t for t in self.tasks if isinstance(t, FeatureTask))
@@ -344,12 +349,14 @@ class QPController:
         if rank >= nz:
             return None
         N = Vt[rank:].T  # nz × k, orthonormal
-        H2, c2 = self._stage_two
+        H2, c2 = stage_two
         P = N.T.dot(H2[:nz, :nz].dot(N))
         g = H2[:nz].dot(x1)
         g += c2[:nz]
         q = N.T.dot(g)
-        m = 0 if problem.G is None else len(problem.h)
+        G_1, h_1 = problem.G, problem.h
+        assert (G_1 is None and h_1 is None) or (isinstance(G_1, np.ndarray) and h_1 is not None)  # build()'s rows
+        m = 0 if h_1 is None else len(h_1)
         G = np.empty((2 * nz + m, N.shape[1]))
         h = np.empty(2 * nz + m)
         G[:nz] = N  # lb ≤ x₁* + N z ≤ ub as rows over z
@@ -360,9 +367,9 @@ class QPController:
         if len(fixed):  # N keeps them
             G[fixed] = G[nz + fixed] = 0.0
             h[fixed] = h[nz + fixed] = _FREE
-        if m:
-            problem.G[:, :nz].dot(N, out=G[2 * nz:])
-            np.subtract(problem.h, problem.G.dot(x1), out=h[2 * nz:])
+        if G_1 is not None and h_1 is not None:
+            G_1[:, :nz].dot(N, out=G[2 * nz:])
+            np.subtract(h_1, G_1.dot(x1), out=h[2 * nz:])
         np.maximum(h, 0.0, out=h)  # x₁* meets the rows to the solver's tolerance: z = 0 is feasible
         np.minimum(h, _FREE, out=h)
         return QPProblem(P, q, G, h, None, None), N
@@ -388,6 +395,7 @@ class QPController:
                 failures += failures2
                 elapsed += elapsed2
                 if z is not None:
+                    assert problem.lb is not None and problem.ub is not None  # build() gives the box
                     nz = N.shape[0]
                     x = x.copy()
                     x[:nz] += N.dot(z)

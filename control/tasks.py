@@ -12,8 +12,9 @@ from scipy.linalg import lapack
 
 from ..errors import ConfigError
 from ..jit import njit
+from ..zoom import ZoomRule
 from .base import StepInput
-from .gain import as_gain
+from .gain import GainSchedule, as_gain
 from .layout import Layout
 from .linalg import cholesky_solve, product
 
@@ -26,7 +27,7 @@ class FeatureTask:
     space. ``gain`` is λ (a number: fixed) or a schedule λ(‖s̃‖, t) (:mod:`.gain`). Under strict priorities only
     the hard rows come before it."""
 
-    gain: object = 0.3  #: λ (1/s) or a callable λ(‖s̃‖, t)
+    gain: float | GainSchedule = 0.3  #: λ (1/s) or a callable λ(‖s̃‖, t); a schedule after __post_init__
     weight: float = 1.0
     stages: tuple[int, ...] = (1,)  #: strict priorities: the task of stage 1
 
@@ -42,8 +43,9 @@ class FeatureTask:
         return At.T
 
     def contribute(self, H: np.ndarray, c: np.ndarray, inp: StepInput, lay: Layout) -> None:
-        s = inp.s_tilde
-        _normal_equations(H, c, inp.J_s, inp.J_cam, inp.s_f, inp.f, s, self.gain(math.sqrt(s.dot(s)), inp.t), self.weight)
+        s, gain = inp.s_tilde, self.gain
+        assert callable(gain)  # __post_init__ made it a schedule
+        _normal_equations(H, c, inp.J_s, inp.J_cam, inp.s_f, inp.f, s, gain(math.sqrt(s.dot(s)), inp.t), self.weight)
 
 
 @njit(cache=True)
@@ -89,7 +91,7 @@ class ZoomTask:
     rows (a zoom that had eaten the whole margin left the feature task boxed in by the barrier).
     Under strict priorities it uses only the freedom the feature task leaves."""
 
-    rule: object  #: a ZoomRule (log_rate(δ, f, f_home), rho_in, margins.delta_min)
+    rule: ZoomRule  #: its log_rate(δ, f, f_home), rho_in and margins.delta_min
     reference: str = "rule"
     weight: float = 1.0
     band: float = 20.0  #: px above δ_min that a resolution-seeking zoom-in may not consume

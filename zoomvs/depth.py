@@ -111,6 +111,7 @@ class AdaptiveDepth(DepthEstimator):
     def update(self, obs: DepthObservation) -> np.ndarray:
         if obs.regressor is None:
             return self.eps
+        assert obs.s_rate is not None and obs.known_rate is not None  # the loop gives them with the regressor
         lo, hi = self.eps_bounds
         self.eps = implicit_step(obs.regressor, obs.s_tilde, obs.s_rate - obs.known_rate, self.eps, obs.dt,
                                  self.gamma1, self.gamma2, lo, hi)
@@ -209,6 +210,8 @@ class DepthFilter(DepthEstimator):
         if obs.regressor is None or self.noise0 is None:  # a new subset of points: its first frame opens a window
             self._open(obs.ds_dp)
             return self.eps
+        assert obs.s_rate is not None and obs.known_rate is not None  # the loop gives them with the regressor
+        assert obs.ds_dp is not None  # and D with every frame
         W, dt = obs.regressor, obs.dt
         self.P += np.diag((self.drift * self.eps) ** 2 * dt)  # P ← P + q² diag(ε̂²) dt
         change = (obs.s_rate - obs.known_rate) * dt
