@@ -58,9 +58,9 @@ def _qp_forms(controller) -> dict:
 class ServoStep:
     """The public :meth:`Servo.step` — the call a user's loop makes — on the frames of a recorded run of
     ``experiment`` (simulated once here): at step k the frame the run's camera delivered (the true pixels,
-    NaN rows for the points outside the image; sensing without noise or latency), the focal length and,
-    for an arm, the joint positions, from which the servo computes J_cam with Pinocchio and the motion of
-    the step before. ``step(0)`` starts a new servo (untimed), as the replay wraps to the run's start."""
+    n×2 as a camera's detector gives them, NaN rows for the points outside the image; sensing without
+    noise or latency), the focal length and, for an arm, the joint positions, from which the servo
+    computes J_cam with Pinocchio and the motion of the step before. ``step(0)`` starts a new servo (untimed), as the replay wraps to the run's start."""
 
     def __init__(self, experiment: str):
         self.sc = sc = load_experiment(experiment).scenario
@@ -69,8 +69,8 @@ class ServoStep:
         self.f = [float(f) for f in log.f]
         self.J_cam = None if sc.robot is not None else sc.make_plant().camera_jacobian()
         self.frames = []
-        for k in range(len(log.t)):
-            p = np.c_[log.p[k], np.ones(len(log.p[k]))]
+        for k in range(len(log.t)):  # n×2 pixels, as a camera's detector gives them
+            p = np.array(log.p[k], dtype=float)
             p[~sc.camera.inside(p)] = np.nan
             self.frames.append(Frame(p, self.f[k], k, log.eps_true[k]))
         self.servo = None
