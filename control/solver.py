@@ -4,9 +4,10 @@ Problem: minimise ½ xᵀ P x + qᵀ x subject to G x ≤ h and lb ≤ x ≤ ub.
 (largest constraint violation, in the rows' own units) and a failing or inaccurate solve falls back to the
 next solver of the list; if none answers, :class:`QPError` carries every solver's status.
 
-Fast paths, each checked like a solver's answer: daqp is called through its own interface
-(:func:`_daqp`), since qpsolvers' conversions and checks around it cost more than daqp itself on these
-problems (≈ 8 µs per call, against ≈ 7 µs for daqp's call, of which ≈ 1 µs is the solve); a problem in
+Fast paths, each checked like a solver's answer: daqp is called through its C function (:func:`_daqp`,
+:mod:`.daqp_direct`; daqp's Python interface, :func:`_daqp_wrapper`, where that is not available), since
+qpsolvers' conversions and checks around it cost more than daqp itself on these problems (≈ 8 µs per
+call) and daqp's own wrapper ≈ 2 µs more than its ≈ 5–7 µs C call; a problem in
 one variable (stage 2's general path, :meth:`.qp.QPController.second_stage`, when the feature task leaves one
 direction free) is a clamp (:func:`_scalar`). Every other solver goes through
 qpsolvers, and so does every problem with ``plain=True`` (the reference form of the fast paths). The
@@ -23,6 +24,7 @@ import qpsolvers
 from ..jit import njit
 
 from ..errors import ConfigError, ZoomvsError
+from . import daqp_direct
 
 #: solver options that make the answer accurate enough to pass the residual check (1e-7) of :func:`solve`;
 #: daqp's default primal tolerance, 1e-6, let a joint held on its bound cross it by up to 1e-6, and every
@@ -88,7 +90,25 @@ def check_solvers(names: tuple[str, ...], where: str) -> tuple[str, ...]:
 def _daqp(problem: QPProblem, options: dict) -> tuple[np.ndarray | None, str]:
     """daqp on blower ≤ [I; G] x ≤ bupper, the bounds lb ≤ x ≤ ub first (daqp reads the entries of bupper
     and blower beyond G's rows as bounds on x), G x ≤ h with the lower side free (−1e30): (x, "") if the
-    exit flag is positive (an optimum), else (None, the flag)."""
+    exit flag is positive (an optimum), else (None, the flag). daqp's C function on a workspace of the
+    problem's size (:mod:`.daqp_direct`), or :func:`_daqp_wrapper` where that is not available."""
+    if not daqp_direct.AVAILABLE:
+        return _daqp_wrapper(problem, options)
+    n, G = len(problem.q), problem.G
+    lb, ub = (problem.lb, problem.ub) if problem.lb is not None else (_NONE, _NONE)
+    h = problem.h if G is not None else _NONE
+    ws = daqp_direct.workspace(n, len(lb) + len(h), len(lb))
+    ws.H[...] = problem.P
+    ws.f[...] = problem.q
+    if G is not None:
+        ws.A[...] = G
+    _daqp_bounds(lb, ub, h, ws.b)
+    exitflag = ws.solve(options)  # every row an inequality
+    return (ws.x.copy(), "") if exitflag > 0 else (None, f"exit flag {exitflag}")
+
+
+def _daqp_wrapper(problem: QPProblem, options: dict) -> tuple[np.ndarray | None, str]:
+    """:func:`_daqp` through ``daqp.solve``, daqp's Python interface: the plain form of the direct call."""
     n, G = len(problem.q), problem.G
     G, h = (G, problem.h) if G is not None else (np.empty((0, n)), _NONE)
     lb, ub = (problem.lb, problem.ub) if problem.lb is not None else (_NONE, _NONE)

@@ -146,13 +146,13 @@ def test_the_bounds_kernels_are_the_plain_forms():
 
 def test_a_daqp_answer_that_fails_the_check_falls_back(monkeypatch):
     problem = _random_problem(np.random.default_rng(14), 6, 20, bounds=True)
-    daqp_solve = solver_module.daqp.solve
+    daqp_solve = solver_module._daqp
 
-    def off_by_one(*args, **kwargs):
-        x, fval, exitflag, info = daqp_solve(*args, **kwargs)
-        return x + 1.0, fval, exitflag, info
+    def off_by_one(problem, options):
+        x, status = daqp_solve(problem, options)
+        return x + 1.0, status
 
-    monkeypatch.setattr(solver_module.daqp, "solve", off_by_one)
+    monkeypatch.setattr(solver_module, "_daqp", off_by_one)
     x, name, failures, _ = solve(problem, ("daqp", "piqp"))
     assert (name, failures) == ("piqp", 1) and problem.violation(x) <= 1e-7
     with pytest.raises(QPError, match="daqp: constraint violation"):
