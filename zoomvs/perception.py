@@ -82,7 +82,12 @@ def seen_rows(p: np.ndarray) -> np.ndarray:
 def homogeneous(p: np.ndarray) -> np.ndarray:
     """Pixels (n×2 or n×3) as homogeneous rows (u, v, 1), as floats."""
     p = np.asarray(p, dtype=float)
-    return np.hstack([p, np.ones((len(p), 1))]) if p.ndim == 2 and p.shape[1] == 2 else p
+    if p.ndim != 2 or p.shape[1] != 2:
+        return p
+    rows = np.empty((len(p), 3))  # np.hstack's (and np.ones's) work without their Python-level calls
+    rows[:, :2] = p
+    rows[:, 2] = 1.0
+    return rows
 
 
 class Perception:

@@ -98,6 +98,9 @@ class Servo:
         else:
             self._robot, self._J_cam, nv = camera_jacobian, None, camera_jacobian.model.nv
             self._data = camera_jacobian.model.createData()
+            #: every joint's configuration space is a vector space (revolute, prismatic, …: no joint has
+            #: nq > nv, as a free-flyer, spherical or unbounded joint has), so pin.difference is q₁ − q₀
+            self._vector_space = camera_jacobian.model.nq == camera_jacobian.model.nv
         self.k = 0  #: control steps taken
         self.state: ServoState | None = None  #: of the latest step that servoed (not a wait)
         self.waiting = False  #: too few points in view at the latest step: the camera was held for a zoom-out
@@ -175,7 +178,8 @@ class Servo:
             return
         if self._previous is not None:
             q_before, J_before = self._previous
-            self._twists[k - 1] = J_before @ (pin.difference(self._robot.model, q_before, q) / self.dt)
+            dq = q - q_before if self._vector_space else pin.difference(self._robot.model, q_before, q)
+            self._twists[k - 1] = J_before @ (dq / self.dt)
         self._previous = (np.array(q, dtype=float), J_cam)
 
     def _record(self, k: int, twist: np.ndarray, f_rate: float) -> None:
