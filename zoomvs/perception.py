@@ -147,7 +147,7 @@ class Perception:
         """Integrate the predicted pixel motion of the points in view over step k (predict only):
         ṗ̂ = J_p v + d ζ."""
         if self.motion is not None:
-            rate = (J_p @ twist + obs.lin.d * zeta).reshape(-1, 2) * self.dt
+            rate = (J_p.dot(twist) + obs.lin.d * zeta).reshape(-1, 2) * self.dt
             M = self.motion[k].copy()
             if obs.points is None:
                 M += rate

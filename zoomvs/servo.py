@@ -179,7 +179,7 @@ class Servo:
         if self._previous is not None:
             q_before, J_before = self._previous
             dq = q - q_before if self._vector_space else pin.difference(self._robot.model, q_before, q)
-            self._twists[k - 1] = J_before @ (dq / self.dt)
+            self._twists[k - 1] = J_before.dot(dq / self.dt)  # .dot: matmul's answer, without its ≈ 2 µs more a call
         self._previous = (np.array(q, dtype=float), J_cam)
 
     def _record(self, k: int, twist: np.ndarray, f_rate: float) -> None:
