@@ -242,14 +242,15 @@ class QPController:
         and :meth:`decoupled_stage`): the terms of both stages first, computed once, then stage 2's own on
         a copy, then stage 1's own."""
         lay = self.layout(inp.J_cam.shape[1])
-        H = np.zeros((lay.nx, lay.nx))
-        c = np.zeros(lay.nx)
+        Hc = np.zeros((lay.nx + 1, lay.nx))  # H and c in one array (one allocation, one copy for stage 2)
+        H, c = Hc[:-1], Hc[-1]
         both, first, second = self._terms
         for term in both:
             term.contribute(H, c, inp, lay)
         self._stage_two = None
         if self.priority == "strict":
-            H2, c2 = H.copy(), c.copy()
+            Hc2 = Hc.copy()
+            H2, c2 = Hc2[:-1], Hc2[-1]
             for term in second:
                 term.contribute(H2, c2, inp, lay)
             self._stage_two = (H2, c2)

@@ -107,6 +107,7 @@ class Perception:
         #: k -> M_k = Σ_{i<k} ṗ̂_i dt, the predicted pixel motion since the start (predict only), kept from
         #: the newest delivered frame's step on
         self.motion = {0: np.zeros((n, 2))} if predict else None
+        self._K: tuple[float, np.ndarray] | None = None  # (f̂, K̂(f̂)) of the latest reading
 
     @property
     def s_star(self) -> np.ndarray:
@@ -131,7 +132,7 @@ class Perception:
             motion = self.motion[k] - self.motion[view.k]
             p = p.copy()
             p[:, :2] += motion if view.points is None else motion[view.points]
-            lin = linearize(view.space, p, self.model.intrinsics(f_read), f_read)
+            lin = linearize(view.space, p, self._intrinsics(f_read), f_read)
             s_tilde = view.space.error(lin.s, view.s_star)
         return Observation(p=p, lin=lin, f=f_read, space=view.space, s_star=view.s_star, s_tilde=s_tilde,
                            points=view.points)
@@ -155,6 +156,13 @@ class Perception:
                 M[obs.points] += rate
             self.motion[k + 1] = M
 
+    def _intrinsics(self, f: float) -> np.ndarray:
+        """K̂(f̂), computed again only when the reading changes (a lens at rest reads the same f̂); the
+        linearizations that share it only read it."""
+        if self._K is None or self._K[0] != f:
+            self._K = (f, self.model.intrinsics(f))
+        return self._K[1]
+
     def _frame_view(self, frame: Frame, k: int) -> FrameView:
         """Features of a frame's visible points; raises TargetLost if too few are visible."""
         p_all = homogeneous(frame.p)
@@ -173,7 +181,7 @@ class Perception:
             self.subsets[key] = (space, space.features(self.p_star[points], self.K_star))
         space, s_star = self.subsets[key]
         p = p_all if points is None else p_all[points]
-        lin = linearize(space, p, self.model.intrinsics(frame.f), frame.f)
+        lin = linearize(space, p, self._intrinsics(frame.f), frame.f)
         view = FrameView(k=k, f=frame.f, eps_true=frame.eps_true, space=space, s_star=s_star, points=points, key=key,
                          p=p, lin=lin, s_tilde=space.error(lin.s, s_star))
         if self.last is None or key != self.last.key:

@@ -161,11 +161,13 @@ class Servo:
         inp = step_input(obs, s_tilde, eps_hat, J_cam, q, self.model, dt, self.f_star, (k - self._k_servo) * dt)
         cmd = self.controller.command(inp)
         twist = J_cam.dot(cmd.qdot)
-        if inp.delta == UNSEEN and not self._unseen:
+        unseen = inp.delta == UNSEEN
+        if unseen and not self._unseen:
             self.events.append(self._zoom_out_event(k * dt, len(self.perception.p_star) - len(obs.points),
                                                     cmd.f_rate, obs.f))
-        self._unseen = inp.delta == UNSEEN
-        self.perception.advance(k, obs, inp.J_p, twist, cmd.f_rate / obs.f)
+        self._unseen = unseen
+        if self.perception.motion is not None:  # the image is predicted between frames
+            self.perception.advance(k, obs, inp.J_p, twist, cmd.f_rate / obs.f)
         self._record(k, twist, cmd.f_rate)
         self.state = ServoState(k, s_tilde, inp, obs, eps_hat, cmd, twist)
         self.k = k + 1
