@@ -9,7 +9,8 @@ import pytest
 
 from zoomvs.cli import main
 from zoomvs.config import available_experiments, load_experiment
-from zoomvs.runlog import RunLogError, load_run
+from zoomvs.errors import RunLogError
+from zoomvs.runlog import load_run
 
 BASE = 'extends = "paper-sim2"\n'
 
@@ -130,6 +131,7 @@ def test_invalid_toml_and_cyclic_extends(tmp_path, capsys):
     _fails_with(capsys, ["run", str(tmp_path / "a.toml")], "'extends' makes a cycle")
 
 
+@pytest.mark.slow
 def test_run_writes_log_report_and_figures(tmp_path, capsys):
     text = BASE + "[run]\nt_max = 3.0\n"
     path = _write(tmp_path, text, "short.toml")
