@@ -90,6 +90,21 @@ def homogeneous(p: np.ndarray) -> np.ndarray:
     return rows
 
 
+@njit(cache=True)
+def _known_rate(J_R: np.ndarray, s_f: np.ndarray, v: np.ndarray, f_rate: float) -> np.ndarray:
+    """J_R ω + s_f ḟ (m,), ω = v[3:] of the twist v = (v, ω): the feature rate that does not depend on the
+    depths, in one compiled pass."""
+    rate = np.empty(len(s_f))
+    for a in range(len(s_f)):
+        rate[a] = J_R[a, 0] * v[3] + J_R[a, 1] * v[4] + J_R[a, 2] * v[5] + s_f[a] * f_rate
+    return rate
+
+
+def _known_rate_reference(J_R: np.ndarray, s_f: np.ndarray, v: np.ndarray, f_rate: float) -> np.ndarray:
+    """The plain form of :func:`_known_rate`."""
+    return J_R.dot(v[3:]) + s_f * f_rate
+
+
 class Perception:
     """Frames to features for the servo: visible subsets, hold or predict between frames, and the depth
     estimator's update at each delivered frame."""
@@ -211,4 +226,4 @@ class Perception:
             W = W_all
         self.estimator.update(DepthObservation(
             s_tilde=s_tilde, eps_true=view.eps_true, s_rate=view.space.error(lin.s, before.lin.s) / dt, regressor=W,
-            known_rate=before.lin.J_R.dot(v[3:]) + before.lin.s_f * f_rate, dt=dt, ds_dp=lin.ds_dp))
+            known_rate=_known_rate(before.lin.J_R, before.lin.s_f, v, f_rate), dt=dt, ds_dp=lin.ds_dp))

@@ -29,6 +29,7 @@ from .camera import ZoomCamera
 from .control import Command, Controller, StepInput
 from .depth import DepthEstimator
 from .errors import TargetLost
+from .jit import njit
 from .perception import Observation, Perception, homogeneous
 from .sensing import Frame
 from .spaces import FeatureSpace
@@ -68,6 +69,22 @@ def step_input(obs: Observation, s_tilde: np.ndarray, eps_hat: np.ndarray, J_cam
                      f=obs.f, delta=delta, dt=dt, t=t, f_home=f_home)
 
 
+@njit(cache=True)
+def _arm_twist(J: np.ndarray, q_before: np.ndarray, q: np.ndarray, dt: float, twist: np.ndarray) -> None:
+    """twist = J (q − q_before)/dt in place (J r × nv, q and q_before nv): the twist of an arm whose joints'
+    configurations are vector spaces, so that pin.difference is q − q_before, over a step dt."""
+    for r in range(J.shape[0]):
+        t = 0.0
+        for j in range(J.shape[1]):
+            t += J[r, j] * ((q[j] - q_before[j]) / dt)
+        twist[r] = t
+
+
+def _arm_twist_reference(J: np.ndarray, q_before: np.ndarray, q: np.ndarray, dt: float, twist: np.ndarray) -> None:
+    """The plain form of :func:`_arm_twist`."""
+    twist[:] = J.dot((q - q_before) / dt)
+
+
 class Servo:
     """Perception, depth estimator and controller composed. ``camera_jacobian`` gives J_cam (v_c = J_cam q̇,
     camera frame): a fixed 6×nv matrix for a free camera, or a :class:`~zoomvs.robot.Robot` whose
@@ -93,6 +110,7 @@ class Servo:
             #: every joint's configuration space is a vector space (revolute, prismatic, …: no joint has
             #: nq > nv, as a free-flyer, spherical or unbounded joint has), so pin.difference is q₁ − q₀
             self._vector_space = camera_jacobian.model.nq == camera_jacobian.model.nv
+            self._nq = camera_jacobian.model.nq
         self.k = 0  #: control steps taken
         self.state: ServoState | None = None  #: of the latest step that servoed (not a wait)
         self.waiting = False  #: too few points in view at the latest step: the camera was held for a zoom-out
@@ -167,14 +185,20 @@ class Servo:
 
     def _read_motion(self, k: int, q: np.ndarray | None, J_cam: np.ndarray) -> None:
         """An arm: the twist of step k − 1 as the arm moved it, J_cam(q_{k−1}) Δq / dt (a lagging arm
-        differs from its command)."""
+        differs from its command); Δq = q − q_{k−1} where every joint's configuration is a vector space
+        (:func:`_arm_twist`), else pin.difference."""
         if self._robot is None or q is None:
             return
+        q = np.array(q, dtype=float)  # a copy: the caller may change its q in place
+        if q.shape != (self._nq,):
+            raise ValueError(f"servo.step: q of shape {q.shape}; the arm has {self._nq} joint positions")
         if self._previous is not None:
             q_before, J_before = self._previous
-            dq = q - q_before if self._vector_space else pin.difference(self._robot.model, q_before, q)
-            self._twists[k - 1] = J_before.dot(dq / self.dt)  # .dot: matmul's answer, without its ≈ 2 µs more a call
-        self._previous = (np.array(q, dtype=float), J_cam)
+            if self._vector_space:
+                _arm_twist(J_before, q_before, q, self.dt, self._twists[k - 1])
+            else:
+                self._twists[k - 1] = J_before.dot(pin.difference(self._robot.model, q_before, q) / self.dt)
+        self._previous = (q, J_cam)
 
     def _record(self, k: int, twist: np.ndarray, f_rate: float) -> None:
         if k == len(self._f_rates):

@@ -1,13 +1,17 @@
 """The servo's shortcuts against the plain forms they replace: the arm's motion read as q₁ − q₀ where
 every joint's configuration space is a vector space (pin.difference there, on every Pinocchio joint type
-and the shipped robots), and the frame's homogeneous rows against np.hstack."""
+and the shipped robots) and its twist in one kernel, the depth-free feature rate in one kernel, and the
+frame's homogeneous rows against np.hstack."""
 
 import numpy as np
 import pinocchio as pin
 import pytest
 
-from zoomvs.perception import homogeneous
+from zoomvs.config import load_experiment
+from zoomvs.perception import _known_rate, _known_rate_reference, homogeneous
 from zoomvs.robot import available_robots, load_robot
+from zoomvs.sensing import Frame
+from zoomvs.servo import Servo, _arm_twist, _arm_twist_reference
 
 _AXIS = np.array([0.3, 0.5, 0.8]) / np.linalg.norm([0.3, 0.5, 0.8])
 JOINTS = {"RX": pin.JointModelRX(), "PY": pin.JointModelPY(), "HZ": pin.JointModelHZ(0.2),
@@ -60,3 +64,40 @@ def test_homogeneous_rows_are_np_hstack():
         assert np.array_equal(homogeneous(p.tolist()), np.hstack([p, np.ones((n, 1))]), equal_nan=True)
     p3 = rng.normal(size=(5, 3))
     assert homogeneous(p3) is p3 and homogeneous(np.zeros(4)).shape == (4,)  # n×3 and other shapes as given
+
+
+def _close(x: np.ndarray, reference: np.ndarray) -> bool:
+    return bool(np.max(np.abs(x - reference), initial=0.0) <= 1e-12 * max(1.0, np.max(np.abs(reference), initial=0.0)))
+
+
+def test_the_arm_twist_kernel_is_its_plain_form():
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        nv = int(rng.integers(1, 10))
+        J, q0 = rng.normal(size=(6, nv)) * 10.0 ** rng.uniform(-2, 2), rng.uniform(-3, 3, nv)
+        q1, dt = q0 + rng.normal(0, 10.0 ** rng.uniform(-6, 0), nv), float(rng.uniform(1e-3, 0.1))
+        twist, plain = np.full(6, np.nan), np.full(6, np.nan)
+        _arm_twist(J, q0, q1, dt, twist)
+        _arm_twist_reference(J, q0, q1, dt, plain)
+        assert _close(twist, plain)
+
+
+def test_the_known_rate_kernel_is_its_plain_form():
+    rng = np.random.default_rng(4)
+    for _ in range(300):
+        m = int(rng.integers(1, 40))
+        J_R, s_f, v = rng.normal(size=(m, 3)), rng.normal(size=m) * (rng.random() < 0.7), rng.normal(size=6)
+        f_rate = float(rng.normal()) * 10.0 ** rng.uniform(-4, 0)
+        assert _close(_known_rate(J_R, s_f, v, f_rate), _known_rate_reference(J_R, s_f, v, f_rate))
+        assert _close(_known_rate(J_R, s_f, v, np.float64(f_rate)), _known_rate_reference(J_R, s_f, v, f_rate))
+
+
+def test_an_arm_servo_refuses_joint_positions_of_the_wrong_size():
+    """With J_cam given, Pinocchio does not read q before the servo does."""
+    sc = load_experiment("panda-qp").scenario
+    servo = Servo.from_scenario(sc)
+    q = sc.make_plant().q
+    J_cam = servo.camera_jacobian(q)
+    p = np.full((len(sc.points_W), 2), 256.0)
+    with pytest.raises(ValueError, match=r"servo.step: q of shape \(6,\); the arm has 7 joint positions"):
+        servo.step(Frame(p, sc.f_start), sc.f_start, q=q[:6], J_cam=J_cam)
