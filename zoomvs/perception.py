@@ -105,6 +105,22 @@ def _known_rate_reference(J_R: np.ndarray, s_f: np.ndarray, v: np.ndarray, f_rat
     return J_R.dot(v[3:]) + s_f * f_rate
 
 
+@njit(cache=True)
+def _frame_rows(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(the pixels p (n×2 or n×3) as homogeneous rows (u, v, 1) — an n×3 p as it is —, :func:`seen_rows` of p)
+    in one compiled call."""
+    rows = np.empty((p.shape[0], 3))
+    for i in range(p.shape[0]):
+        rows[i, 0], rows[i, 1] = p[i, 0], p[i, 1]
+        rows[i, 2] = 1.0 if p.shape[1] == 2 else p[i, 2]
+    return rows, seen_rows(p)
+
+
+def _frame_rows_reference(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The plain form of :func:`_frame_rows`."""
+    return homogeneous(p).copy(), np.flatnonzero(~np.isnan(p[:, :2]).any(axis=1))
+
+
 class Perception:
     """Frames to features for the servo: visible subsets, hold or predict between frames, and the depth
     estimator's update at each delivered frame."""
@@ -180,11 +196,11 @@ class Perception:
 
     def _frame_view(self, frame: Frame, k: int) -> FrameView:
         """Features of a frame's visible points; raises TargetLost if too few are visible."""
-        p_all = homogeneous(frame.p)
-        if p_all.shape != (len(self.p_star), 3):
+        p_all = np.asarray(frame.p, dtype=float)
+        if p_all.ndim != 2 or p_all.shape[0] != len(self.p_star) or p_all.shape[1] not in (2, 3):
             raise ValueError(f"frame: pixels of shape {np.shape(frame.p)}; expected ({len(self.p_star)}, 2), a row per "
                              f"target point (NaN: not seen)")
-        seen = seen_rows(p_all)
+        p_all, seen = _frame_rows(p_all)
         points = None if len(seen) == len(p_all) else seen
         key = self.every_point if points is None else tuple(points.tolist())
         if key not in self.subsets:

@@ -1,14 +1,14 @@
 """The servo's shortcuts against the plain forms they replace: the arm's motion read as q₁ − q₀ where
 every joint's configuration space is a vector space (pin.difference there, on every Pinocchio joint type
-and the shipped robots) and its twist in one kernel, the depth-free feature rate in one kernel, and the
-frame's homogeneous rows against np.hstack."""
+and the shipped robots) and its twist in one kernel, the depth-free feature rate in one kernel, the frame's homogeneous rows
+against np.hstack and, with the rows seen, in one kernel."""
 
 import numpy as np
 import pinocchio as pin
 import pytest
 
 from zoomvs.config import load_experiment
-from zoomvs.perception import _known_rate, _known_rate_reference, homogeneous
+from zoomvs.perception import _frame_rows, _frame_rows_reference, _known_rate, _known_rate_reference, homogeneous
 from zoomvs.robot import available_robots, load_robot
 from zoomvs.sensing import Frame
 from zoomvs.servo import Servo, _arm_twist, _arm_twist_reference
@@ -101,3 +101,24 @@ def test_an_arm_servo_refuses_joint_positions_of_the_wrong_size():
     p = np.full((len(sc.points_W), 2), 256.0)
     with pytest.raises(ValueError, match=r"servo.step: q of shape \(6,\); the arm has 7 joint positions"):
         servo.step(Frame(p, sc.f_start), sc.f_start, q=q[:6], J_cam=J_cam)
+
+
+def test_the_frame_rows_kernel_is_its_plain_form():
+    rng = np.random.default_rng(5)
+    for i in range(300):
+        n = int(rng.integers(1, 20))
+        p = np.column_stack((rng.uniform(-100, 600, (n, 2)), rng.uniform(0.5, 1.5, n)))[:, :2 + i % 2]
+        p[:, :2][rng.random((n, 2)) < 0.15] = np.nan  # u or v not seen
+        if i % 5 == 0:
+            p = np.repeat(p, 2, axis=0)[::2]  # a strided view
+        rows, seen = _frame_rows(p)
+        rows_plain, seen_plain = _frame_rows_reference(p)
+        assert np.array_equal(rows, rows_plain, equal_nan=True) and np.array_equal(seen, seen_plain)
+
+
+@pytest.mark.parametrize("shape", [(12, 1), (12, 4), (11, 3), (24,), (12, 2, 1)])
+def test_a_frame_of_any_other_shape_is_refused_with_its_shape(shape):
+    sc = load_experiment("panda-qp").scenario
+    servo = Servo.from_scenario(sc)
+    with pytest.raises(ValueError, match=rf"frame: pixels of shape \({', '.join(map(str, shape))},?\); expected \(12, 2\)"):
+        servo.step(Frame(np.full(shape, 256.0), sc.f_start), sc.f_start, q=sc.make_plant().q)
