@@ -27,6 +27,7 @@ from .depth import DepthEstimator, DepthObservation
 from .errors import GeometryError, TargetLost
 from .sensing import Frame
 from .spaces import FeatureSpace, Linearization, linearize
+from .spaces.base import depth_regressor
 from .spaces.subset import restrict
 
 
@@ -91,18 +92,23 @@ def homogeneous(p: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def _known_rate(J_R: np.ndarray, s_f: np.ndarray, v: np.ndarray, f_rate: float) -> np.ndarray:
-    """J_R ω + s_f ḟ (m,), ω = v[3:] of the twist v = (v, ω): the feature rate that does not depend on the
-    depths, in one compiled pass."""
-    rate = np.empty(len(s_f))
+def _motion_model(D: np.ndarray, J_1: np.ndarray, J_R: np.ndarray, s_f: np.ndarray, v: np.ndarray,
+                  f_rate: float) -> tuple[np.ndarray, np.ndarray]:
+    """(W(v), J_R ω + s_f ḟ) of a linearization (D, J_1, J_R, s_f) for the twist v = (v, ω) and the zoom rate
+    ḟ: the regressor of the depths (:func:`~zoomvs.spaces.base.depth_regressor`) and the feature rate
+    that does not depend on them, in one compiled call."""
+    known = np.empty(len(s_f))
     for a in range(len(s_f)):
-        rate[a] = J_R[a, 0] * v[3] + J_R[a, 1] * v[4] + J_R[a, 2] * v[5] + s_f[a] * f_rate
-    return rate
+        known[a] = J_R[a, 0] * v[3] + J_R[a, 1] * v[4] + J_R[a, 2] * v[5] + s_f[a] * f_rate
+    return depth_regressor(D, J_1, v[:3]), known
 
 
-def _known_rate_reference(J_R: np.ndarray, s_f: np.ndarray, v: np.ndarray, f_rate: float) -> np.ndarray:
-    """The plain form of :func:`_known_rate`."""
-    return J_R.dot(v[3:]) + s_f * f_rate
+def _motion_model_reference(D: np.ndarray, J_1: np.ndarray, J_R: np.ndarray, s_f: np.ndarray, v: np.ndarray,
+                            f_rate: float) -> tuple[np.ndarray, np.ndarray]:
+    """The plain form of :func:`_motion_model`: W's column i = D_i T_i v, the columns 2i, 2i + 1 of D scaled by
+    the pixel rates T v (T = J_1's translation columns) and summed."""
+    x = D * J_1[:, :3].dot(v[:3])
+    return x[:, 0::2] + x[:, 1::2], J_R.dot(v[3:]) + s_f * f_rate
 
 
 @njit(cache=True)
@@ -235,11 +241,12 @@ class Perception:
         else:  # their means over the frames (np.mean's sum and division, without its overhead)
             span = slice(before.k, view.k)
             v, f_rate = np.add.reduce(twists[span]) / frames, np.add.reduce(f_rates[span]) / frames
-        W = before.lin.regressor(v[:3])
+        model = before.lin
+        W, known_rate = _motion_model(model.ds_dp, model.J_1, model.J_R, model.s_f, v, f_rate)
         if view.points is not None:  # columns of the points not seen are zero: their depths keep their estimates
             W_all = np.zeros((len(W), len(self.p_star)))
             W_all[:, view.points] = W
             W = W_all
         self.estimator.update(DepthObservation(
             s_tilde=s_tilde, eps_true=view.eps_true, s_rate=view.space.error(lin.s, before.lin.s) / dt, regressor=W,
-            known_rate=_known_rate(before.lin.J_R, before.lin.s_f, v, f_rate), dt=dt, ds_dp=lin.ds_dp))
+            known_rate=known_rate, dt=dt, ds_dp=lin.ds_dp))

@@ -1,14 +1,14 @@
 """The servo's shortcuts against the plain forms they replace: the arm's motion read as q₁ − q₀ where
 every joint's configuration space is a vector space (pin.difference there, on every Pinocchio joint type
-and the shipped robots) and its twist in one kernel, the depth-free feature rate in one kernel, the frame's homogeneous rows
-against np.hstack and, with the rows seen, in one kernel."""
+and the shipped robots) and its twist in one kernel, the depth regressor and the depth-free feature rate
+in one kernel, and the frame's homogeneous rows (against np.hstack) with the rows seen in one kernel."""
 
 import numpy as np
 import pinocchio as pin
 import pytest
 
 from zoomvs.config import load_experiment
-from zoomvs.perception import _frame_rows, _frame_rows_reference, _known_rate, _known_rate_reference, homogeneous
+from zoomvs.perception import _frame_rows, _frame_rows_reference, _motion_model, _motion_model_reference, homogeneous
 from zoomvs.robot import available_robots, load_robot
 from zoomvs.sensing import Frame
 from zoomvs.servo import Servo, _arm_twist, _arm_twist_reference
@@ -82,14 +82,18 @@ def test_the_arm_twist_kernel_is_its_plain_form():
         assert _close(twist, plain)
 
 
-def test_the_known_rate_kernel_is_its_plain_form():
+def test_the_motion_model_kernel_is_its_plain_form():
     rng = np.random.default_rng(4)
     for _ in range(300):
-        m = int(rng.integers(1, 40))
-        J_R, s_f, v = rng.normal(size=(m, 3)), rng.normal(size=m) * (rng.random() < 0.7), rng.normal(size=6)
+        m, n = int(rng.integers(1, 40)), int(rng.integers(1, 15))
+        D = rng.normal(size=(m, 2 * n)) * (rng.random((1, 2 * n)) < 0.7)
+        J_1, J_R = rng.normal(size=(2 * n, 6)) * 1e3, rng.normal(size=(m, 3))
+        s_f, v = rng.normal(size=m) * (rng.random() < 0.7), rng.normal(size=6)
         f_rate = float(rng.normal()) * 10.0 ** rng.uniform(-4, 0)
-        assert _close(_known_rate(J_R, s_f, v, f_rate), _known_rate_reference(J_R, s_f, v, f_rate))
-        assert _close(_known_rate(J_R, s_f, v, np.float64(f_rate)), _known_rate_reference(J_R, s_f, v, f_rate))
+        for rate in (f_rate, np.float64(f_rate)):
+            (W, known), (W_plain, known_plain) = _motion_model(D, J_1, J_R, s_f, v, rate), \
+                _motion_model_reference(D, J_1, J_R, s_f, v, rate)
+            assert W.shape == (m, n) and _close(W, W_plain) and _close(known, known_plain)
 
 
 def test_an_arm_servo_refuses_joint_positions_of_the_wrong_size():
