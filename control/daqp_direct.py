@@ -19,7 +19,7 @@ from __future__ import annotations
 import ctypes
 import importlib.metadata
 import threading
-from ctypes import POINTER, c_double, c_int
+from ctypes import POINTER, c_double, c_int, c_void_p
 
 import daqp
 import numpy as np
@@ -69,7 +69,7 @@ def _library() -> ctypes.CDLL | None:
         quadprog, defaults = lib.daqp_quadprog, lib.daqp_default_settings
     except (OSError, AttributeError, TypeError):
         return None
-    quadprog.argtypes = (POINTER(Result), POINTER(Problem), POINTER(Settings))
+    quadprog.argtypes = (c_void_p, c_void_p, c_void_p)  # DAQPResult*, DAQPProblem*, DAQPSettings*: addresses
     quadprog.restype = None
     defaults.argtypes = (POINTER(Settings),)
     defaults.restype = None
@@ -109,16 +109,18 @@ class Workspace:
                                _pointer(self.b[0]) if m else None, _pointer(self.b[1]) if m else None,
                                _pointer(self.sense, c_int) if m else None, None, 0, 0)
         self.result = Result(_pointer(self.x), _pointer(self.lam) if m else None)
-        self._problem, self._result = ctypes.byref(self.problem), ctypes.byref(self.result)
-        self._settings: dict[tuple, object] = {}  # options' items -> a reference to their Settings
+        # their addresses, passed as they are (ctypes checks no pointer types at each call)
+        self._result, self._problem = ctypes.addressof(self.result), ctypes.addressof(self.problem)
+        self._settings: dict[tuple, tuple[Settings, int]] = {}  # options' items -> their Settings and its address
 
     def solve(self, options: dict) -> int:
         """daqp_quadprog on the buffers with ``options``; its exit flag (> 0: x holds an optimum)."""
         key = tuple(options.items())
         s = self._settings.get(key)
         if s is None:
-            s = self._settings[key] = ctypes.byref(settings(options))
-        _LIB.daqp_quadprog(self._result, self._problem, s)
+            made = settings(options)
+            s = self._settings[key] = (made, ctypes.addressof(made))
+        _LIB.daqp_quadprog(self._result, self._problem, s[1])
         return self.result.exitflag
 
 
