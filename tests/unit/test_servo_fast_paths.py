@@ -126,3 +126,17 @@ def test_a_frame_of_any_other_shape_is_refused_with_its_shape(shape):
     servo = Servo.from_scenario(sc)
     with pytest.raises(ValueError, match=rf"frame: pixels of shape \({', '.join(map(str, shape))},?\); expected \(12, 2\)"):
         servo.step(Frame(np.full(shape, 256.0), sc.f_start), sc.f_start, q=sc.make_plant().q)
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5"])
+def test_the_servos_camera_jacobian_is_the_frame_jacobian_of_every_joint_jacobian(name):
+    """Servo.camera_jacobian's one call against the two the arm plant makes (computeJointJacobians, then
+    getFrameJacobian in the camera frame), on random configurations."""
+    sc = load_experiment("panda-qp" if name == "panda" else "ur5-qp-outside").scenario
+    robot, servo = sc.robot, Servo.from_scenario(sc)
+    data = robot.model.createData()
+    for _ in range(200):
+        q = pin.randomConfiguration(robot.model)
+        pin.computeJointJacobians(robot.model, data, q)
+        plain = pin.getFrameJacobian(robot.model, data, robot.camera_frame, pin.LOCAL)
+        assert _close(servo.camera_jacobian(q), plain)
