@@ -46,26 +46,21 @@ class Observation:
 
 @dataclass(slots=True)
 class FrameView:
-    """The features of one delivered frame: the space and desired features of its visible points."""
+    """One delivered frame: the step it was taken at, its visible subset and what the servo sees in it (the
+    :class:`Observation` of its measured pixels, read with the encoder's reading then: its f)."""
 
     k: int  #: the control step the frame was taken at
-    f: float  #: the encoder's reading then
     eps_true: np.ndarray | None
-    space: FeatureSpace
-    s_star: np.ndarray
-    points: np.ndarray | None  #: indices of the visible points (None: all)
     key: tuple[int, ...]  #: the visible points as a tuple, naming the subset
-    p: np.ndarray  #: their measured pixels (n×3)
-    lin: Linearization
-    s_tilde: np.ndarray  #: s − s*
+    obs: Observation  #: its pixels' features (space and desired features of its visible points), linearization
 
     @property
     def references(self) -> tuple[int, ...] | None:
         """The three-point references as target indices (None for other spaces)."""
-        refs = getattr(self.space, "references", None)
-        if refs is None or self.points is None:
+        refs = getattr(self.obs.space, "references", None)
+        if refs is None or self.obs.points is None:
             return refs
-        return tuple(int(self.points[r]) for r in refs)
+        return tuple(int(self.obs.points[r]) for r in refs)
 
 
 @njit(cache=True)
@@ -164,15 +159,18 @@ class Perception:
             if self.motion is not None:  # the prediction starts from this frame: older motion is not read again
                 self.motion = {i: M for i, M in self.motion.items() if i >= view.k}
         view = self.last
-        p, lin, s_tilde = view.p, view.lin, view.s_tilde
+        seen = view.obs
         if self.motion is not None and k > view.k:
             motion = self.motion[k] - self.motion[view.k]
-            p = p.copy()
-            p[:, :2] += motion if view.points is None else motion[view.points]
-            lin = linearize(view.space, p, self._intrinsics(f_read), f_read)
-            s_tilde = view.space.error(lin.s, view.s_star)
-        return Observation(p=p, lin=lin, f=f_read, space=view.space, s_star=view.s_star, s_tilde=s_tilde,
-                           points=view.points)
+            p = seen.p.copy()
+            p[:, :2] += motion if seen.points is None else motion[seen.points]
+            lin = linearize(seen.space, p, self._intrinsics(f_read), f_read)
+            return Observation(p=p, lin=lin, f=f_read, space=seen.space, s_star=seen.s_star,
+                               s_tilde=seen.space.error(lin.s, seen.s_star), points=seen.points)
+        if f_read != seen.f:  # the frame's features, read with the encoder's reading now
+            return Observation(p=seen.p, lin=seen.lin, f=f_read, space=seen.space, s_star=seen.s_star,
+                               s_tilde=seen.s_tilde, points=seen.points)
+        return seen
 
     def lost(self, k: int) -> None:
         """Step k had too few points in view to servo (the servo waits): the next frame starts afresh,
@@ -219,8 +217,9 @@ class Perception:
         space, s_star = self.subsets[key]
         p = p_all if points is None else p_all[points]
         lin = linearize(space, p, self._intrinsics(frame.f), frame.f)
-        view = FrameView(k=k, f=frame.f, eps_true=frame.eps_true, space=space, s_star=s_star, points=points, key=key,
-                         p=p, lin=lin, s_tilde=space.error(lin.s, s_star))
+        obs = Observation(p=p, lin=lin, f=frame.f, space=space, s_star=s_star, s_tilde=space.error(lin.s, s_star),
+                          points=points)
+        view = FrameView(k=k, eps_true=frame.eps_true, key=key, obs=obs)
         if self.last is None or key != self.last.key:
             seen = "all points" if points is None else f"points {', '.join(str(i + 1) for i in points)}"
             refs = view.references
@@ -229,7 +228,7 @@ class Perception:
         return view
 
     def _update_depth(self, view: FrameView, twists: np.ndarray, f_rates: np.ndarray) -> None:
-        lin, s_tilde = view.lin, view.s_tilde
+        lin, s_tilde = view.obs.lin, view.obs.s_tilde
         before = self.last
         if before is None or before.key != view.key:  # a new subset: no feature change to read
             self.estimator.update(DepthObservation(s_tilde=s_tilde, eps_true=view.eps_true, ds_dp=lin.ds_dp))
@@ -241,12 +240,13 @@ class Perception:
         else:  # their means over the frames (np.mean's sum and division, without its overhead)
             span = slice(before.k, view.k)
             v, f_rate = np.add.reduce(twists[span]) / frames, np.add.reduce(f_rates[span]) / frames
-        model = before.lin
+        model = before.obs.lin
         W, known_rate = _motion_model(model.ds_dp, model.J_1, model.J_R, model.s_f, v, f_rate)
-        if view.points is not None:  # columns of the points not seen are zero: their depths keep their estimates
+        points = view.obs.points
+        if points is not None:  # columns of the points not seen are zero: their depths keep their estimates
             W_all = np.zeros((len(W), len(self.p_star)))
-            W_all[:, view.points] = W
+            W_all[:, points] = W
             W = W_all
         self.estimator.update(DepthObservation(
-            s_tilde=s_tilde, eps_true=view.eps_true, s_rate=view.space.error(lin.s, before.lin.s) / dt, regressor=W,
+            s_tilde=s_tilde, eps_true=view.eps_true, s_rate=view.obs.space.error(lin.s, model.s) / dt, regressor=W,
             known_rate=known_rate, dt=dt, ds_dp=lin.ds_dp))
