@@ -9,7 +9,6 @@ from .geometry import points_in_frame, pose_error
 from .runlog import Run
 from .simulation import steady_error
 
-
 #: rad (or m): a joint this far past a limit is outside it; a QP that stops a joint on its bound leaves
 #: round-off of about 1e-17 there
 JOINT_LIMIT_TOLERANCE = 1e-9
@@ -125,6 +124,7 @@ def summarize(run: Run) -> dict:
     cam = sc.camera
     p = log.p
     outside = ~cam.inside(p)
+    any_outside = np.asarray(outside.any(axis=1))  # (k,): a point is outside the image at step k
     delta_min = sc.zoom.margins.delta_min
     k_report = int(round(sc.report_time / sc.dt))
     depth_err = np.abs(1.0 / log.eps_hat[-1] - 1.0 / log.eps_true[-1]) * 1e3
@@ -153,7 +153,7 @@ def summarize(run: Run) -> dict:
         "wall_time_s": run.wall_time,
         "final": _pose_figures(run, k_last),
         "steady": dict(zip(("translation_mm", "rotation_rad"), np.multiply(  # what a noisy run is judged on
-            steady_error(log, sc.X_goal, sc.tolerances.steady_window, sc.dt), (1e3, 1.0)).tolist()))
+            steady_error(log, sc.X_goal, sc.tolerances.steady_window, sc.dt), (1e3, 1.0)).tolist(), strict=True))
         if sc.sensing.noisy else None,
         "steady_window_s": sc.tolerances.steady_window,
         "retreat_mm": retreat(run),
@@ -164,8 +164,8 @@ def summarize(run: Run) -> dict:
         "at_report_time": _pose_figures(run, k_report) if k_report <= k_last else None,
         "report_time_s": sc.report_time,
         "min_delta_px": float(log.delta.min()),
-        "time_outside_image_s": float(outside.any(axis=1).sum() * sc.dt),
-        "time_lost_s": _time_lost(outside.any(axis=1), sc.dt),
+        "time_outside_image_s": float(any_outside.sum() * sc.dt),
+        "time_lost_s": _time_lost(any_outside, sc.dt),
         "points_outside_at_start": int(outside[0].sum()),
         "time_outside_margin_s": float((log.delta < delta_min).sum() * sc.dt),
         "first_step_inside_margin": int(np.argmax(log.delta >= delta_min)) if (log.delta >= delta_min).any() else None,

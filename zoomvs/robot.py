@@ -12,6 +12,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -19,11 +20,11 @@ import pinocchio as pin
 from . import catalog
 from .camera import ZoomCamera
 from .errors import ConfigError
-from .schema import REQUIRED, choice, number, string, string_list, validate, vector
+from .schema import REQUIRED, Check, choice, number, string, string_list, validate, vector
 
 CAMERA_FRAME = "zoomvs_camera"
 
-SCHEMA = {
+SCHEMA: dict[str, dict[str, tuple[Check, Any]]] = {
     "": {"description": (string, "")},
     "model": {"source": (choice(("example-robot-data", "urdf")), REQUIRED), "name": (string, None),
               "urdf": (string, None), "package_dirs": (string_list, []), "locked_joints": (string_list, []),
@@ -74,7 +75,8 @@ class Robot:
         bad = np.flatnonzero((q < self.q_min) | (q > self.q_max))
         if len(bad):
             names = [self.model.names[int(i) + 1] for i in bad]
-            detail = ", ".join(f"{n} = {q[i]:.4g} not in [{self.q_min[i]:.4g}, {self.q_max[i]:.4g}]" for n, i in zip(names, bad))
+            detail = ", ".join(f"{n} = {q[i]:.4g} not in [{self.q_min[i]:.4g}, {self.q_max[i]:.4g}]"
+                               for n, i in zip(names, bad, strict=True))
             raise ConfigError(f"{what} is outside the joint limits: {detail}")
         return q
 
@@ -147,7 +149,8 @@ def load_robot(name_or_path: str) -> Robot:
     locked = cfg["model"]["locked_joints"]
     unknown = [j for j in locked if j not in joint_names]
     if unknown:
-        raise ConfigError(f"{path}: model.locked_joints: no joint {', '.join(map(repr, unknown))} in the model; joints: {', '.join(joint_names)}")
+        raise ConfigError(f"{path}: model.locked_joints: no joint {', '.join(map(repr, unknown))} in the model; "
+                          f"joints: {', '.join(joint_names)}")
     model = pin.buildReducedModel(full, [full.getJointId(j) for j in locked], q_ref) if locked else full
 
     cam_cfg = cfg["camera"]

@@ -11,7 +11,6 @@ from dataclasses import dataclass, field
 
 from .errors import ConfigError
 
-
 #: the margin δ while a target point is out of view: not measured, so its border distance is negative
 #: and of unknown size
 UNSEEN = -math.inf
@@ -62,6 +61,7 @@ class ZoomRule:
         if delta < self.margins.delta_min:
             return -self.rho_out
         if f_home is not None:
+            assert f is not None, "the return to f_home needs the focal length f"
             return self.rho_home * math.log(f_home / f)
         if delta > self.margins.delta_max:
             return self.rho_in
