@@ -80,15 +80,21 @@ _LIB = _library()
 AVAILABLE = _LIB is not None  #: whether :func:`workspace` can be used (daqp 0.11.x, its C API exported)
 
 
-def _pointer(a: np.ndarray, ctype=c_double):
+def _lib() -> ctypes.CDLL:
+    if _LIB is None:
+        raise RuntimeError(f"daqp's C function is not called directly with daqp {_version()} (this mirrors daqp 0.11)")
+    return _LIB
+
+
+def _pointer(a: np.ndarray, ctype: type = c_double) -> object:
     return a.ctypes.data_as(POINTER(ctype))
 
 
 def settings(options: dict) -> Settings:
     """daqp's default settings with ``options`` set (TypeError for a name daqp has not, as ``daqp.solve``)."""
     s = Settings()
-    _LIB.daqp_default_settings(ctypes.byref(s))
-    names = {name for name, _ in Settings._fields_}
+    _lib().daqp_default_settings(ctypes.byref(s))
+    names = {field[0] for field in Settings._fields_}
     for name, value in options.items():
         if name not in names:
             raise TypeError(f"daqp: unknown setting {name!r}")
@@ -112,6 +118,7 @@ class Workspace:
         # their addresses, passed as they are (ctypes checks no pointer types at each call)
         self._result, self._problem = ctypes.addressof(self.result), ctypes.addressof(self.problem)
         self._settings: dict[tuple, tuple[Settings, int]] = {}  # options' items -> their Settings and its address
+        self._quadprog = _lib().daqp_quadprog
 
     def solve(self, options: dict) -> int:
         """daqp_quadprog on the buffers with ``options``; its exit flag (> 0: x holds an optimum)."""
@@ -120,7 +127,7 @@ class Workspace:
         if s is None:
             made = settings(options)
             s = self._settings[key] = (made, ctypes.addressof(made))
-        _LIB.daqp_quadprog(self._result, self._problem, s[1])
+        self._quadprog(self._result, self._problem, s[1])
         return self.result.exitflag
 
 

@@ -41,10 +41,10 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
-from ..jit import njit
 from scipy.linalg import lapack
 
 from ..errors import ConfigError
+from ..jit import njit
 from .base import Command, StepInput
 from .constraints import JointLimits, LensLimits, VisibilityBarrier
 from .layout import Layout

@@ -17,13 +17,14 @@ answer check (:func:`_violation`) and daqp's bound vectors (:func:`_daqp_bounds`
 from __future__ import annotations
 
 import time
+from typing import cast
 
 import daqp
 import numpy as np
 import qpsolvers
-from ..jit import njit
 
 from ..errors import ConfigError, ZoomvsError
+from ..jit import njit
 from . import daqp_direct
 
 #: solver options that make the answer accurate enough to pass the residual check (1e-7) of :func:`solve`;
@@ -94,12 +95,12 @@ def _daqp(problem: QPProblem, options: dict) -> tuple[np.ndarray | None, str]:
     problem's size (:mod:`.daqp_direct`), or :func:`_daqp_wrapper` where that is not available."""
     if not daqp_direct.AVAILABLE:
         return _daqp_wrapper(problem, options)
-    n, G = len(problem.q), problem.G
+    P, q, G = cast(np.ndarray, problem.P), problem.q, cast("np.ndarray | None", problem.G)  # QPProblem's are arrays
     lb, ub = (problem.lb, problem.ub) if problem.lb is not None else (_NONE, _NONE)
-    h = problem.h if G is not None else _NONE
-    ws = daqp_direct.workspace(n, len(lb) + len(h), len(lb))
-    ws.H[...] = problem.P
-    ws.f[...] = problem.q
+    h = _NONE if G is None or problem.h is None else problem.h
+    ws = daqp_direct.workspace(len(q), len(lb) + len(h), len(lb))
+    ws.H[...] = P
+    ws.f[...] = q
     if G is not None:
         ws.A[...] = G
     _daqp_bounds(lb, ub, h, ws.b)

@@ -60,7 +60,8 @@ class ServoStep:
     ``experiment`` (simulated once here): at step k the frame the run's camera delivered (the true pixels,
     n×2 as a camera's detector gives them, NaN rows for the points outside the image; sensing without
     noise or latency), the focal length and, for an arm, the joint positions, from which the servo
-    computes J_cam with Pinocchio and the motion of the step before. ``step(0)`` starts a new servo (untimed), as the replay wraps to the run's start."""
+    computes J_cam with Pinocchio and the motion of the step before. ``step(0)`` starts a new servo
+    (untimed), as the replay wraps to the run's start."""
 
     def __init__(self, experiment: str):
         self.sc = sc = load_experiment(experiment).scenario

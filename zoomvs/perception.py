@@ -20,11 +20,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from .jit import njit
 
 from .camera import ZoomCamera
 from .depth import DepthEstimator, DepthObservation
 from .errors import GeometryError, TargetLost
+from .jit import njit
 from .sensing import Frame
 from .spaces import FeatureSpace, Linearization, linearize
 from .spaces.base import depth_regressor

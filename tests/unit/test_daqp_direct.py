@@ -5,12 +5,11 @@ direct call is not available."""
 
 import numpy as np
 import pytest
+from test_qp import _inputs
+from test_qp_fast_path import _random_problem
 
 import zoomvs.control.solver as solver_module
 from zoomvs.control import QPProblem, daqp_direct, solve
-
-from test_qp import _inputs
-from test_qp_fast_path import _random_problem
 
 OPTIONS = solver_module.SOLVER_OPTIONS["daqp"]
 
