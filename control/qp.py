@@ -26,8 +26,9 @@ The damping is also stage 2's last term, at weights ≪ the zoom reference's.
 Where stage 2 decouples — the invariant spaces (s_f = 0, so e_ζ ∈ null(A)) with Ĵ of full column rank, so
 that null(A) = span{(n, 0), e_ζ} with n spanning null(J_cam) (one direction on a 7-joint arm, none on a
 6-joint one), and hard rows that move with q̇ only through J_cam — each of its variables is a clamp, in
-one compiled kernel (:func:`_decoupled_stage`, its certificates there); anywhere else stage 2 is the QP
-in z above (:meth:`QPController.second_stage`, the plain form of the kernel).
+one compiled kernel (:func:`_decoupled_stage`, its certificates there, its plain form beside it);
+anywhere else stage 2 is the QP in z above (:meth:`QPController.second_stage`, against which the tests
+also hold the kernel's answer).
 
 Building the problem and solving it are separate (:meth:`QPController.build`, :func:`solver.solve`), so
 a problem can be inspected, tested and benchmarked on its own; :meth:`QPController.decode` turns a
@@ -48,7 +49,7 @@ from ..jit import njit
 from .base import Command, StepInput
 from .constraints import JointLimits, LensLimits, VisibilityBarrier
 from .layout import Layout
-from .linalg import MARGIN, RANK_TOLERANCE, ROUNDING, householder, last_column, product, ratio_bound
+from .linalg import MARGIN, RANK_TOLERANCE, ROUNDING, householder, last_column, product, ratio_bound, svd_ratio_bound
 from .solver import QPError, QPProblem, solve
 from .tasks import FeatureTask
 
@@ -112,7 +113,11 @@ def _decoupled_stage(J: np.ndarray, Js: np.ndarray, s_f: np.ndarray, f: float, H
                 B2 += A[i, j] * A[i, j]
         if not 6.0 * zoom2 <= ROUNDING ** 2 * B2:
             return False
-    Vc, Rc = householder(J.T)
+    Jt = np.empty((nv, 6))  # J_camᵀ, C-ordered as every caller of householder passes its matrix
+    for i in range(nv):
+        for j in range(6):
+            Jt[i, j] = J[j, i]
+    Vc, Rc = householder(Jt)
     if not ratio_bound(Rc) * ratio_bound(householder(Js)[1]) >= MARGIN * RANK_TOLERANCE:
         return False
     g = np.empty(nz)  # the gradient at x₁* over (q̇, ζ)
@@ -172,16 +177,50 @@ def _decoupled_stage(J: np.ndarray, Js: np.ndarray, s_f: np.ndarray, f: float, H
     return worst <= tolerance
 
 
-@njit(cache=True)
-def _on_bound(v: float, lb: float, ub: float) -> bool:
-    """|v − lb| or |v − ub| ≤ 1e-9 (1 + |bound|)."""
-    return abs(v - lb) <= 1e-9 * (1.0 + abs(lb)) or abs(v - ub) <= 1e-9 * (1.0 + abs(ub))
+def _decoupled_stage_reference(J: np.ndarray, Js: np.ndarray, s_f: np.ndarray, f: float, H2: np.ndarray,
+                               c2: np.ndarray, x1: np.ndarray, lb: np.ndarray, ub: np.ndarray, G: np.ndarray,
+                               h: np.ndarray, tolerance: float, x: np.ndarray) -> bool:
+    """The plain form of :func:`_decoupled_stage`: its certificates from singular values, n = null(J_cam) the
+    SVD's last right singular vector (its sign does not matter: α n is the same), each clamp in numpy."""
+    nv = J.shape[1]
+    nz = nv + 1
+    if J.shape[0] != 6 or nv not in (6, 7) or len(Js) < 6 or not H2[nv, nv] > 0:
+        return False
+    if np.any(lb[:nz] == ub[:nz]) or np.any(H2[:nv, nv] != 0.0):
+        return False
+    zoom2 = f * f * s_f.dot(s_f)
+    if zoom2 != 0.0 and not 6.0 * zoom2 <= ROUNDING ** 2 * np.sum(Js.dot(J) ** 2):
+        return False
+    if not svd_ratio_bound(J.T) * svd_ratio_bound(Js) >= MARGIN * RANK_TOLERANCE:
+        return False
+    g = H2[:nz].dot(x1) + c2[:nz]  # the gradient at x₁* over (q̇, ζ)
+    slack = np.maximum(h - G.dot(x1), 0.0)  # z = 0 feasible
+    gz = G[:, nv]
+    up, down = gz > 0, gz < 0
+    hi = np.min(slack[up] / gz[up], initial=max(ub[nv] - x1[nv], 0.0))  # β's interval
+    lo = np.max(slack[down] / gz[down], initial=min(lb[nv] - x1[nv], 0.0))
+    x[nv] += min(max(-g[nv] / H2[nv, nv], lo), hi)
+    if nv == 7:
+        n = np.linalg.svd(J)[2][-1]
+        if not np.all(np.abs(G[:, :nv].dot(n)) <= ROUNDING * np.abs(G[:, :nv]).sum(axis=1)):
+            return False
+        P, q = n.dot(H2[:nv, :nv].dot(n)), n.dot(g[:nv])
+        if not P > 0:
+            return False
+        moving = n != 0.0
+        ends = np.array((np.minimum(lb[:nv] - x1[:nv], 0.0), np.maximum(ub[:nv] - x1[:nv], 0.0)))[:, moving] / n[moving]
+        alpha = min(max(-q / P, np.max(ends.min(axis=0), initial=-np.inf)), np.min(ends.max(axis=0), initial=np.inf))
+        x[:nv] += alpha * n
+    x[:nz] = np.clip(x[:nz], lb[:nz], ub[:nz])
+    worst = max(0.0, np.max(lb[nz:] - x[nz:], initial=0.0), np.max(x[nz:] - ub[nz:], initial=0.0),
+                np.max(G.dot(x) - h, initial=0.0))
+    return bool(worst <= tolerance)
 
 
 @njit(cache=True)
 def _active(x: np.ndarray, G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.ndarray, nv: int) -> tuple[int, int, bool]:
-    """(rows of G x ≤ h active at x: h − G x < 1e-7 (1 + |h|); joints x_i, i < nv, on a bound
-    (:func:`_on_bound`); whether ζ = x_nv is on one)."""
+    """(rows of G x ≤ h active at x: h − G x < 1e-7 (1 + |h|); joints x_i, i < nv, on a bound:
+    |x_i − lb_i| or |x_i − ub_i| ≤ 1e-9 (1 + |bound|); whether ζ = x_nv is on one)."""
     active = 0
     for r in range(G.shape[0]):
         slack = h[r]
@@ -189,10 +228,22 @@ def _active(x: np.ndarray, G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.
             slack -= G[r, i] * x[i]
         if slack < 1e-7 * (1.0 + abs(h[r])):
             active += 1
-    joints = 0
-    for i in range(nv):
-        joints += _on_bound(x[i], lb[i], ub[i])
-    return active, joints, _on_bound(x[nv], lb[nv], ub[nv])
+    joints, zoom = 0, False
+    for i in range(nv + 1):
+        on = abs(x[i] - lb[i]) <= 1e-9 * (1.0 + abs(lb[i])) or abs(x[i] - ub[i]) <= 1e-9 * (1.0 + abs(ub[i]))
+        if i < nv:
+            joints += on
+        else:
+            zoom = on
+    return active, joints, zoom
+
+
+def _active_reference(x: np.ndarray, G: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.ndarray,
+                      nv: int) -> tuple[int, int, bool]:
+    """The plain form of :func:`_active`."""
+    rows = int(np.count_nonzero(h - G.dot(x) < 1e-7 * (1.0 + np.abs(h))))
+    on = (np.abs(x - lb) <= 1e-9 * (1.0 + np.abs(lb))) | (np.abs(x - ub) <= 1e-9 * (1.0 + np.abs(ub)))
+    return rows, int(on[:nv].sum()), bool(on[nv])
 
 
 @dataclass

@@ -4,8 +4,8 @@ Conventions: camera frame x right, y down, z along the optical axis; normalized 
 inverse depth ε = 1/Z, pixel point p = K m. Twists v_c = (v, ω) are expressed in the camera frame.
 
 The compiled kernels that build on :func:`pixel_jacobians` (the linearization's first-order model and
-the feature Jacobian Ĵ = D J_p) live here with it: numba's cache does not see a change to a kernel that
-another file's cached kernel calls.
+the feature Jacobian Ĵ = D J_p) live here with it. Each kernel ``k`` has its plain numpy form
+``k_reference`` beside it (tests/test_kernels.py holds them equal).
 """
 
 from __future__ import annotations
@@ -93,6 +93,11 @@ def _intrinsics(f: float, ku: float, kv: float, u0: float, v0: float, theta: flo
     return K
 
 
+def _intrinsics_reference(f: float, ku: float, kv: float, u0: float, v0: float, theta: float) -> np.ndarray:
+    """The plain form of :func:`_intrinsics`."""
+    return np.array(((f * ku, -f * ku / math.tan(theta), u0), (0.0, f * kv / math.sin(theta), v0), (0.0, 0.0, 1.0)))
+
+
 @njit(cache=True, error_model="numpy")
 def _project(points_C: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, float]:
     """(p, Z_min): p_i = K m_i with m_i = P_i / Z_i (n×3), and the nearest depth (the caller refuses
@@ -108,6 +113,12 @@ def _project(points_C: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, float]:
     return p, nearest
 
 
+def _project_reference(points_C: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, float]:
+    """The plain form of :func:`_project`: p = (P_C / Z) Kᵀ."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return (points_C / points_C[:, 2:]).dot(K.T), float(points_C[:, 2].min())
+
+
 @njit(cache=True)
 def _border_distance(p: np.ndarray, width: float, height: float) -> float:
     """min over the points of min(u, v, W − u, H − v)."""
@@ -115,6 +126,11 @@ def _border_distance(p: np.ndarray, width: float, height: float) -> float:
     for i in range(p.shape[0]):
         delta = min(delta, p[i, 0], p[i, 1], width - p[i, 0], height - p[i, 1])
     return delta
+
+
+def _border_distance_reference(p: np.ndarray, width: float, height: float) -> float:
+    """The plain form of :func:`_border_distance`."""
+    return float(min(p[:, 0].min(), p[:, 1].min(), width - p[:, 0].max(), height - p[:, 1].max()))
 
 
 @njit(cache=True)
@@ -125,6 +141,14 @@ def interaction_matrix(x: float, y: float, eps: float) -> tuple[tuple[float, ...
     """
     return ((-eps, 0.0, eps * x, x * y, -(1.0 + x * x), y),
             (0.0, -eps, eps * y, 1.0 + y * y, -x * y, -x))
+
+
+def interaction_matrix_reference(x: float, y: float, eps: float) -> np.ndarray:
+    """The plain form of :func:`interaction_matrix`: L's two rows as a 2 × 6 array, its translational part
+    ε [[−1, 0, x], [0, −1, y]] and its rotational part."""
+    translation = eps * np.array(((-1.0, 0.0, x), (0.0, -1.0, y)))
+    rotation = np.array(((x * y, -(1.0 + x * x), y), (1.0 + y * y, -x * y, -x)))
+    return np.hstack((translation, rotation))
 
 
 @njit(cache=True)
@@ -143,12 +167,42 @@ def pixel_jacobians(p: np.ndarray, K: np.ndarray, eps: np.ndarray) -> np.ndarray
     return J
 
 
+def pixel_jacobians_reference(p: np.ndarray, K: np.ndarray, eps: np.ndarray) -> np.ndarray:
+    """The plain form of :func:`pixel_jacobians`, as SPEC §2 writes it: J_i = (K L(m_i, ε_i))[:2] with L
+    homogeneous (3 × 6, its third row zero) and m_i = K⁻¹ p_i by LAPACK."""
+    m = np.linalg.solve(K, p.T).T
+    L = [np.vstack((interaction_matrix_reference(x, y, e), np.zeros(6))) for (x, y, _), e in zip(m, eps)]
+    return np.vstack([K.dot(L_i)[:2] for L_i in L])
+
+
 @njit(cache=True)
-def feature_jacobian(p: np.ndarray, K: np.ndarray, eps: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(J_p, D J_p): the stacked pixel Jacobians at ε (:func:`pixel_jacobians`) and the feature Jacobian
-    Ĵ(ε) = D J_p (m×6) of features with pixel sensitivity D = ∂s/∂p (m×2n)."""
-    J_p = pixel_jacobians(p, K, eps)
-    return J_p, D @ J_p
+def feature_jacobian(J_1: np.ndarray, eps: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(J_p, D J_p): the stacked pixel Jacobians at ε and the feature Jacobian Ĵ(ε) = D J_p (m×6) of features
+    with pixel sensitivity D = ∂s/∂p (m×2n), from J_1 = J_p(1) (:func:`first_order_model`): L is linear in ε
+    (:func:`interaction_matrix`), so point i's rows of J_p(ε) are ε_i J_1's in the columns of v and J_1's in
+    those of ω. The product by loops, a row of Ĵ in six accumulators: as fast as BLAS at these sizes, which
+    numba's ``@`` binds at a second of a first run's compile."""
+    J_p = np.empty(J_1.shape)
+    for k in range(J_1.shape[0]):
+        e = eps[k // 2]
+        for c in range(3):
+            J_p[k, c], J_p[k, 3 + c] = e * J_1[k, c], J_1[k, 3 + c]
+    J_s = np.empty((D.shape[0], 6))
+    for a in range(D.shape[0]):
+        t0 = t1 = t2 = t3 = t4 = t5 = 0.0
+        for k in range(D.shape[1]):
+            d = D[a, k]
+            t0, t1, t2 = t0 + d * J_p[k, 0], t1 + d * J_p[k, 1], t2 + d * J_p[k, 2]
+            t3, t4, t5 = t3 + d * J_p[k, 3], t4 + d * J_p[k, 4], t5 + d * J_p[k, 5]
+        J_s[a, 0], J_s[a, 1], J_s[a, 2], J_s[a, 3], J_s[a, 4], J_s[a, 5] = t0, t1, t2, t3, t4, t5
+    return J_p, J_s
+
+
+def feature_jacobian_reference(J_1: np.ndarray, eps: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The plain form of :func:`feature_jacobian`: J_p = J_1 diag(ε ⊗ 1₂ on v, 1 on ω), Ĵ = D J_p."""
+    J_p = J_1.copy()
+    J_p[:, :3] *= np.repeat(eps, 2)[:, None]
+    return J_p, D.dot(J_p)
 
 
 @njit(cache=True)
@@ -156,9 +210,25 @@ def first_order_model(p: np.ndarray, K: np.ndarray, D: np.ndarray,
                       f: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(J_1, d, s_f, J_R) of features with pixel sensitivity D (m×2n) at the pixels p seen with K = K(f)
     (:mod:`zoomvs.spaces.base`): J_1 the pixel Jacobians at unit inverse depth, d = p − c (c = (u0, v0)),
-    s_f = D d / f and J_R = D J_1[:, 3:]."""
-    J_1 = pixel_jacobians(p, K, np.ones(p.shape[0]))
-    d = np.empty(2 * p.shape[0])
-    for i in range(p.shape[0]):
+    s_f = D d / f and J_R = D J_1[:, 3:] (the products by loops, as in :func:`feature_jacobian`)."""
+    n, m = p.shape[0], D.shape[0]
+    J_1 = pixel_jacobians(p, K, np.ones(n))
+    d = np.empty(2 * n)
+    for i in range(n):
         d[2 * i], d[2 * i + 1] = p[i, 0] - K[0, 2], p[i, 1] - K[1, 2]
-    return J_1, d, D @ d / f, D @ np.ascontiguousarray(J_1[:, 3:])
+    s_f, J_R = np.empty(m), np.empty((m, 3))
+    for a in range(m):
+        t, r0, r1, r2 = 0.0, 0.0, 0.0, 0.0
+        for k in range(2 * n):
+            w = D[a, k]
+            t, r0, r1, r2 = t + w * d[k], r0 + w * J_1[k, 3], r1 + w * J_1[k, 4], r2 + w * J_1[k, 5]
+        s_f[a], J_R[a, 0], J_R[a, 1], J_R[a, 2] = t / f, r0, r1, r2
+    return J_1, d, s_f, J_R
+
+
+def first_order_model_reference(p: np.ndarray, K: np.ndarray, D: np.ndarray,
+                                f: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The plain form of :func:`first_order_model`."""
+    J_1 = pixel_jacobians_reference(p, K, np.ones(len(p)))
+    d = (p[:, :2] - K[:2, 2]).ravel()
+    return J_1, d, D.dot(d) / f, D.dot(J_1[:, 3:])
