@@ -27,7 +27,7 @@ from .errors import GeometryError, TargetLost
 from .jit import njit
 from .sensing import Frame
 from .spaces import FeatureSpace, Linearization, linearize
-from .spaces.base import depth_regressor
+from .spaces.base import depth_regressor, depth_regressor_reference
 from .spaces.subset import restrict
 
 
@@ -105,10 +105,8 @@ def _motion_model(D: np.ndarray, J_1: np.ndarray, J_R: np.ndarray, s_f: np.ndarr
 
 def _motion_model_reference(D: np.ndarray, J_1: np.ndarray, J_R: np.ndarray, s_f: np.ndarray, v: np.ndarray,
                             f_rate: float) -> tuple[np.ndarray, np.ndarray]:
-    """The plain form of :func:`_motion_model`: W's column i = D_i T_i v, the columns 2i, 2i + 1 of D scaled by
-    the pixel rates T v (T = J_1's translation columns) and summed."""
-    x = D * J_1[:, :3].dot(v[:3])
-    return x[:, 0::2] + x[:, 1::2], J_R.dot(v[3:]) + s_f * f_rate
+    """The plain form of :func:`_motion_model`."""
+    return depth_regressor_reference(D, J_1, v[:3]), J_R.dot(v[3:]) + s_f * f_rate
 
 
 @njit(cache=True)
@@ -124,7 +122,7 @@ def _frame_rows(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _frame_rows_reference(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The plain form of :func:`_frame_rows`."""
-    return homogeneous(p).copy(), np.flatnonzero(~np.isnan(p[:, :2]).any(axis=1))
+    return homogeneous(p).copy(), seen_rows_reference(p)
 
 
 class Perception:

@@ -376,6 +376,24 @@ def _reflect(rng: np.random.Generator) -> tuple:
     return V, int(rng.integers(V.shape[1])), rng.normal(size=len(V))
 
 
+def _arm_twist(rng: np.random.Generator) -> tuple:
+    """J_cam (6 × nv) of any scale, a step of the joints from tiny to large, and the twist's row to write."""
+    nv = int(rng.integers(1, 10))
+    q = rng.uniform(-3, 3, nv)
+    return (rng.normal(size=(6, nv)) * 10.0 ** rng.uniform(-2, 2), q, q + rng.normal(0, 10.0 ** rng.uniform(-6, 0), nv),
+            float(rng.uniform(1e-3, 0.1)), np.full(6, np.nan))
+
+
+def _motion_model(rng: np.random.Generator) -> tuple:
+    """A linearization's D, J_1 (a random camera's), J_R and s_f (zero in a third: the invariant spaces), a
+    twist and a zoom rate."""
+    K, p, _, _ = _image(rng)
+    D = _sensitivity_matrix(rng, len(p))
+    m = len(D)
+    return (D, pixel_jacobians(p, K, np.ones(len(p))), rng.normal(size=(m, 3)), rng.normal(size=m) * (rng.random() < 0.7),
+            rng.normal(size=6), float(rng.normal() * 10.0 ** rng.uniform(-4, 0)))
+
+
 CASES: dict[str, Case] = {
     "zoomvs.camera._intrinsics": Case(lambda rng: (_camera(rng)[1], *rng.uniform(1e4, 3e4, 2), *rng.uniform(100, 400, 2),
                                                    float(rng.uniform(1.2, 1.9))), exact=True),
@@ -386,6 +404,9 @@ CASES: dict[str, Case] = {
     "zoomvs.camera.feature_jacobian": Case(_feature_jacobian),
     "zoomvs.camera.first_order_model": Case(_first_order_model),
     "zoomvs.perception.seen_rows": Case(_seen, exact=True),
+    "zoomvs.perception._frame_rows": Case(_seen, exact=True),
+    "zoomvs.perception._motion_model": Case(_motion_model),
+    "zoomvs.servo._arm_twist": Case(_arm_twist),
     # a backward-stable solve of a system with cond ≤ 1e3: forward error ≤ 1e3 ε
     "zoomvs.depth.implicit_step": Case(_implicit_step),
     "zoomvs.spaces.base.angle_last_error": Case(_angle_error),

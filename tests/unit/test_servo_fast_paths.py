@@ -1,17 +1,18 @@
-"""The servo's shortcuts against the plain forms they replace: the arm's motion read as q₁ − q₀ where
-every joint's configuration space is a vector space (pin.difference there, on every Pinocchio joint type
-and the shipped robots) and its twist in one kernel, the depth regressor and the depth-free feature rate
-in one kernel, and the frame's homogeneous rows (against np.hstack) with the rows seen in one kernel."""
+"""The servo's shortcuts against the plain forms they replace (its kernels against theirs are in
+test_kernels.py): the arm's motion read as q₁ − q₀ where every joint's configuration space is a vector
+space (pin.difference there, on every Pinocchio joint type and the shipped robots), the frame's homogeneous
+rows against np.hstack, the camera's Jacobian in one Pinocchio call against the arm plant's two, and the
+refusals of joint positions and frames of the wrong shape."""
 
 import numpy as np
 import pinocchio as pin
 import pytest
 
 from zoomvs.config import load_experiment
-from zoomvs.perception import _frame_rows, _frame_rows_reference, _motion_model, _motion_model_reference, homogeneous
+from zoomvs.perception import homogeneous
 from zoomvs.robot import available_robots, load_robot
 from zoomvs.sensing import Frame
-from zoomvs.servo import Servo, _arm_twist, _arm_twist_reference
+from zoomvs.servo import Servo
 
 _AXIS = np.array([0.3, 0.5, 0.8]) / np.linalg.norm([0.3, 0.5, 0.8])
 JOINTS = {"RX": pin.JointModelRX(), "PY": pin.JointModelPY(), "HZ": pin.JointModelHZ(0.2),
@@ -70,32 +71,6 @@ def _close(x: np.ndarray, reference: np.ndarray) -> bool:
     return bool(np.max(np.abs(x - reference), initial=0.0) <= 1e-12 * max(1.0, np.max(np.abs(reference), initial=0.0)))
 
 
-def test_the_arm_twist_kernel_is_its_plain_form():
-    rng = np.random.default_rng(3)
-    for _ in range(300):
-        nv = int(rng.integers(1, 10))
-        J, q0 = rng.normal(size=(6, nv)) * 10.0 ** rng.uniform(-2, 2), rng.uniform(-3, 3, nv)
-        q1, dt = q0 + rng.normal(0, 10.0 ** rng.uniform(-6, 0), nv), float(rng.uniform(1e-3, 0.1))
-        twist, plain = np.full(6, np.nan), np.full(6, np.nan)
-        _arm_twist(J, q0, q1, dt, twist)
-        _arm_twist_reference(J, q0, q1, dt, plain)
-        assert _close(twist, plain)
-
-
-def test_the_motion_model_kernel_is_its_plain_form():
-    rng = np.random.default_rng(4)
-    for _ in range(300):
-        m, n = int(rng.integers(1, 40)), int(rng.integers(1, 15))
-        D = rng.normal(size=(m, 2 * n)) * (rng.random((1, 2 * n)) < 0.7)
-        J_1, J_R = rng.normal(size=(2 * n, 6)) * 1e3, rng.normal(size=(m, 3))
-        s_f, v = rng.normal(size=m) * (rng.random() < 0.7), rng.normal(size=6)
-        f_rate = float(rng.normal()) * 10.0 ** rng.uniform(-4, 0)
-        for rate in (f_rate, np.float64(f_rate)):
-            (W, known), (W_plain, known_plain) = _motion_model(D, J_1, J_R, s_f, v, rate), \
-                _motion_model_reference(D, J_1, J_R, s_f, v, rate)
-            assert W.shape == (m, n) and _close(W, W_plain) and _close(known, known_plain)
-
-
 def test_an_arm_servo_refuses_joint_positions_of_the_wrong_size():
     """With J_cam given, Pinocchio does not read q before the servo does."""
     sc = load_experiment("panda-qp").scenario
@@ -105,19 +80,6 @@ def test_an_arm_servo_refuses_joint_positions_of_the_wrong_size():
     p = np.full((len(sc.points_W), 2), 256.0)
     with pytest.raises(ValueError, match=r"servo.step: q of shape \(6,\); the arm has 7 joint positions"):
         servo.step(Frame(p, sc.f_start), sc.f_start, q=q[:6], J_cam=J_cam)
-
-
-def test_the_frame_rows_kernel_is_its_plain_form():
-    rng = np.random.default_rng(5)
-    for i in range(300):
-        n = int(rng.integers(1, 20))
-        p = np.column_stack((rng.uniform(-100, 600, (n, 2)), rng.uniform(0.5, 1.5, n)))[:, :2 + i % 2]
-        p[:, :2][rng.random((n, 2)) < 0.15] = np.nan  # u or v not seen
-        if i % 5 == 0:
-            p = np.repeat(p, 2, axis=0)[::2]  # a strided view
-        rows, seen = _frame_rows(p)
-        rows_plain, seen_plain = _frame_rows_reference(p)
-        assert np.array_equal(rows, rows_plain, equal_nan=True) and np.array_equal(seen, seen_plain)
 
 
 @pytest.mark.parametrize("shape", [(12, 1), (12, 4), (11, 3), (24,), (12, 2, 1)])
