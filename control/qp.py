@@ -42,10 +42,10 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
+from ..jit import njit
 from scipy.linalg import lapack
 
 from ..errors import ConfigError
-from ..jit import njit
 from .base import Command, StepInput
 from .constraints import JointLimits, LensLimits, VisibilityBarrier
 from .layout import Layout
@@ -293,15 +293,14 @@ class QPController:
         and :meth:`decoupled_stage`): the terms of both stages first, computed once, then stage 2's own on
         a copy, then stage 1's own."""
         lay = self.layout(inp.J_cam.shape[1])
-        Hc = np.zeros((lay.nx + 1, lay.nx))  # H and c in one array (one allocation, one copy for stage 2)
-        H, c = Hc[:-1], Hc[-1]
+        H = np.zeros((lay.nx, lay.nx))
+        c = np.zeros(lay.nx)
         both, first, second = self._terms
         for term in both:
             term.contribute(H, c, inp, lay)
         self._stage_two = None
         if self.priority == "strict":
-            Hc2 = Hc.copy()
-            H2, c2 = Hc2[:-1], Hc2[-1]
+            H2, c2 = H.copy(), c.copy()
             for term in second:
                 term.contribute(H2, c2, inp, lay)
             self._stage_two = (H2, c2)
