@@ -3,8 +3,9 @@ buffers kept from one call to the next (:class:`Workspace`).
 
 On the controller's QPs (9 variables, ≈ 50 rows) ``daqp_quadprog`` takes ≈ 5–7 µs (its setup, the
 Cholesky factor and the LDP's rows, ≈ 3–5 µs; the active-set solve ≈ 1 µs), and ``daqp.solve``, its
-Cython wrapper, ≈ 2 µs more: it reads its keyword settings, allocates its output and sense arrays and
-builds an info dict at every call. Here the problem's arrays are copied into a workspace of their size,
+Cython wrapper, ≈ 2 µs more in a loop of calls (≈ 7 µs more within a control step): it reads its keyword
+settings, allocates its output and sense arrays and builds an info dict at every call. Here the
+problem's arrays are copied into a workspace of their size,
 whose C structs point into them once, and ``daqp_quadprog`` runs with daqp's default settings and the
 options given — the same function on the same numbers, so the same answer (``daqp.solve`` is the plain
 form, and the tests hold the pair on random QPs).

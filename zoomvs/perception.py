@@ -111,8 +111,8 @@ def _motion_model_reference(D: np.ndarray, J_1: np.ndarray, J_R: np.ndarray, s_f
 
 @njit(cache=True)
 def _frame_rows(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(the pixels p (n×2 or n×3) as homogeneous rows (u, v, 1) — an n×3 p as it is —, :func:`seen_rows` of p)
-    in one compiled call."""
+    """(rows, seen): the pixels p (n×2 or n×3) as homogeneous rows (u, v, 1) (an n×3 p's rows as they are) and
+    :func:`seen_rows` of p, in one compiled call."""
     rows = np.empty((p.shape[0], 3))
     for i in range(p.shape[0]):
         rows[i, 0], rows[i, 1] = p[i, 0], p[i, 1]

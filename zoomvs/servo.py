@@ -147,7 +147,7 @@ class Servo:
         if q is None:
             raise ValueError("servo.step: an arm's servo needs its joint positions q")
         # the camera frame's Jacobian alone (the joints that carry it), in one call: computeJointJacobians and
-        # getFrameJacobian's answer to rounding (the tests hold them to 1e-12), ≈ 0.5 µs less
+        # getFrameJacobian's answer to rounding (the tests hold them to 1e-12), ≈ 2 µs less a step
         return pin.computeFrameJacobian(self._robot.model, self._data, q, self._robot.camera_frame, pin.LOCAL)
 
     def step(self, frame: Frame | None, f_measured: float, q: np.ndarray | None = None,
