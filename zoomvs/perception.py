@@ -20,13 +20,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from .jit import njit
 
 from .camera import ZoomCamera
 from .depth import DepthEstimator, DepthObservation
 from .errors import GeometryError, TargetLost
+from .jit import njit
 from .sensing import Frame
 from .spaces import FeatureSpace, Linearization, linearize
+from .spaces.base import depth_regressor, depth_regressor_reference
 from .spaces.subset import restrict
 
 
@@ -45,26 +46,21 @@ class Observation:
 
 @dataclass(slots=True)
 class FrameView:
-    """The features of one delivered frame: the space and desired features of its visible points."""
+    """One delivered frame: the step it was taken at, its visible subset and what the servo sees in it (the
+    :class:`Observation` of its measured pixels, read with the encoder's reading then: its f)."""
 
     k: int  #: the control step the frame was taken at
-    f: float  #: the encoder's reading then
     eps_true: np.ndarray | None
-    space: FeatureSpace
-    s_star: np.ndarray
-    points: np.ndarray | None  #: indices of the visible points (None: all)
     key: tuple[int, ...]  #: the visible points as a tuple, naming the subset
-    p: np.ndarray  #: their measured pixels (n×3)
-    lin: Linearization
-    s_tilde: np.ndarray  #: s − s*
+    obs: Observation  #: its pixels' features (space and desired features of its visible points), linearization
 
     @property
     def references(self) -> tuple[int, ...] | None:
         """The three-point references as target indices (None for other spaces)."""
-        refs = getattr(self.space, "references", None)
-        if refs is None or self.points is None:
+        refs = getattr(self.obs.space, "references", None)
+        if refs is None or self.obs.points is None:
             return refs
-        return tuple(int(self.points[r]) for r in refs)
+        return tuple(int(self.obs.points[r]) for r in refs)
 
 
 @njit(cache=True)
@@ -87,7 +83,46 @@ def seen_rows_reference(p: np.ndarray) -> np.ndarray:
 def homogeneous(p: np.ndarray) -> np.ndarray:
     """Pixels (n×2 or n×3) as homogeneous rows (u, v, 1), as floats."""
     p = np.asarray(p, dtype=float)
-    return np.hstack([p, np.ones((len(p), 1))]) if p.ndim == 2 and p.shape[1] == 2 else p
+    if p.ndim != 2 or p.shape[1] != 2:
+        return p
+    rows = np.empty((len(p), 3))  # np.hstack's (and np.ones's) work without their Python-level calls
+    rows[:, :2] = p
+    rows[:, 2] = 1.0
+    return rows
+
+
+@njit(cache=True)
+def _motion_model(D: np.ndarray, J_1: np.ndarray, J_R: np.ndarray, s_f: np.ndarray, v: np.ndarray,
+                  f_rate: float) -> tuple[np.ndarray, np.ndarray]:
+    """(W(v), J_R ω + s_f ḟ) of a linearization (D, J_1, J_R, s_f) for the twist v = (v, ω) and the zoom rate
+    ḟ: the regressor of the depths (:func:`~zoomvs.spaces.base.depth_regressor`) and the feature rate
+    that does not depend on them, in one compiled call."""
+    known = np.empty(len(s_f))
+    for a in range(len(s_f)):
+        known[a] = J_R[a, 0] * v[3] + J_R[a, 1] * v[4] + J_R[a, 2] * v[5] + s_f[a] * f_rate
+    return depth_regressor(D, J_1, v[:3]), known
+
+
+def _motion_model_reference(D: np.ndarray, J_1: np.ndarray, J_R: np.ndarray, s_f: np.ndarray, v: np.ndarray,
+                            f_rate: float) -> tuple[np.ndarray, np.ndarray]:
+    """The plain form of :func:`_motion_model`."""
+    return depth_regressor_reference(D, J_1, v[:3]), J_R.dot(v[3:]) + s_f * f_rate
+
+
+@njit(cache=True)
+def _frame_rows(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, seen): the pixels p (n×2 or n×3) as homogeneous rows (u, v, 1) (an n×3 p's rows as they are) and
+    :func:`seen_rows` of p, in one compiled call."""
+    rows = np.empty((p.shape[0], 3))
+    for i in range(p.shape[0]):
+        rows[i, 0], rows[i, 1] = p[i, 0], p[i, 1]
+        rows[i, 2] = 1.0 if p.shape[1] == 2 else p[i, 2]
+    return rows, seen_rows(p)
+
+
+def _frame_rows_reference(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The plain form of :func:`_frame_rows`."""
+    return homogeneous(p).copy(), seen_rows_reference(p)
 
 
 class Perception:
@@ -107,6 +142,7 @@ class Perception:
         #: k -> M_k = Σ_{i<k} ṗ̂_i dt, the predicted pixel motion since the start (predict only), kept from
         #: the newest delivered frame's step on
         self.motion = {0: np.zeros((n, 2))} if predict else None
+        self._K: tuple[float, np.ndarray] | None = None  # (f̂, K̂(f̂)) of the latest reading
 
     @property
     def s_star(self) -> np.ndarray:
@@ -126,15 +162,18 @@ class Perception:
             if self.motion is not None:  # the prediction starts from this frame: older motion is not read again
                 self.motion = {i: M for i, M in self.motion.items() if i >= view.k}
         view = self.last
-        p, lin, s_tilde = view.p, view.lin, view.s_tilde
+        seen = view.obs
         if self.motion is not None and k > view.k:
             motion = self.motion[k] - self.motion[view.k]
-            p = p.copy()
-            p[:, :2] += motion if view.points is None else motion[view.points]
-            lin = linearize(view.space, p, self.model.intrinsics(f_read), f_read)
-            s_tilde = view.space.error(lin.s, view.s_star)
-        return Observation(p=p, lin=lin, f=f_read, space=view.space, s_star=view.s_star, s_tilde=s_tilde,
-                           points=view.points)
+            p = seen.p.copy()
+            p[:, :2] += motion if seen.points is None else motion[seen.points]
+            lin = linearize(seen.space, p, self._intrinsics(f_read), f_read)
+            return Observation(p=p, lin=lin, f=f_read, space=seen.space, s_star=seen.s_star,
+                               s_tilde=seen.space.error(lin.s, seen.s_star), points=seen.points)
+        if f_read != seen.f:  # the frame's features, read with the encoder's reading now
+            return Observation(p=seen.p, lin=seen.lin, f=f_read, space=seen.space, s_star=seen.s_star,
+                               s_tilde=seen.s_tilde, points=seen.points)
+        return seen
 
     def lost(self, k: int) -> None:
         """Step k had too few points in view to servo (the servo waits): the next frame starts afresh,
@@ -147,7 +186,7 @@ class Perception:
         """Integrate the predicted pixel motion of the points in view over step k (predict only):
         ṗ̂ = J_p v + d ζ."""
         if self.motion is not None:
-            rate = (J_p @ twist + obs.lin.d * zeta).reshape(-1, 2) * self.dt
+            rate = (J_p.dot(twist) + obs.lin.d * zeta).reshape(-1, 2) * self.dt
             M = self.motion[k].copy()
             if obs.points is None:
                 M += rate
@@ -155,13 +194,20 @@ class Perception:
                 M[obs.points] += rate
             self.motion[k + 1] = M
 
+    def _intrinsics(self, f: float) -> np.ndarray:
+        """K̂(f̂), computed again only when the reading changes (a lens at rest reads the same f̂); the
+        linearizations that share it only read it."""
+        if self._K is None or self._K[0] != f:
+            self._K = (f, self.model.intrinsics(f))
+        return self._K[1]
+
     def _frame_view(self, frame: Frame, k: int) -> FrameView:
         """Features of a frame's visible points; raises TargetLost if too few are visible."""
-        p_all = homogeneous(frame.p)
-        if p_all.shape != (len(self.p_star), 3):
+        p_all = np.asarray(frame.p, dtype=float)
+        if p_all.ndim != 2 or p_all.shape[0] != len(self.p_star) or p_all.shape[1] not in (2, 3):
             raise ValueError(f"frame: pixels of shape {np.shape(frame.p)}; expected ({len(self.p_star)}, 2), a row per "
                              f"target point (NaN: not seen)")
-        seen = seen_rows(p_all)
+        p_all, seen = _frame_rows(p_all)
         points = None if len(seen) == len(p_all) else seen
         key = self.every_point if points is None else tuple(points.tolist())
         if key not in self.subsets:
@@ -173,9 +219,10 @@ class Perception:
             self.subsets[key] = (space, space.features(self.p_star[points], self.K_star))
         space, s_star = self.subsets[key]
         p = p_all if points is None else p_all[points]
-        lin = linearize(space, p, self.model.intrinsics(frame.f), frame.f)
-        view = FrameView(k=k, f=frame.f, eps_true=frame.eps_true, space=space, s_star=s_star, points=points, key=key,
-                         p=p, lin=lin, s_tilde=space.error(lin.s, s_star))
+        lin = linearize(space, p, self._intrinsics(frame.f), frame.f)
+        obs = Observation(p=p, lin=lin, f=frame.f, space=space, s_star=s_star, s_tilde=space.error(lin.s, s_star),
+                          points=points)
+        view = FrameView(k=k, eps_true=frame.eps_true, key=key, obs=obs)
         if self.last is None or key != self.last.key:
             seen = "all points" if points is None else f"points {', '.join(str(i + 1) for i in points)}"
             refs = view.references
@@ -184,7 +231,7 @@ class Perception:
         return view
 
     def _update_depth(self, view: FrameView, twists: np.ndarray, f_rates: np.ndarray) -> None:
-        lin, s_tilde = view.lin, view.s_tilde
+        lin, s_tilde = view.obs.lin, view.obs.s_tilde
         before = self.last
         if before is None or before.key != view.key:  # a new subset: no feature change to read
             self.estimator.update(DepthObservation(s_tilde=s_tilde, eps_true=view.eps_true, ds_dp=lin.ds_dp))
@@ -196,11 +243,13 @@ class Perception:
         else:  # their means over the frames (np.mean's sum and division, without its overhead)
             span = slice(before.k, view.k)
             v, f_rate = np.add.reduce(twists[span]) / frames, np.add.reduce(f_rates[span]) / frames
-        W = before.lin.regressor(v[:3])
-        if view.points is not None:  # columns of the points not seen are zero: their depths keep their estimates
+        model = before.obs.lin
+        W, known_rate = _motion_model(model.ds_dp, model.J_1, model.J_R, model.s_f, v, f_rate)
+        points = view.obs.points
+        if points is not None:  # columns of the points not seen are zero: their depths keep their estimates
             W_all = np.zeros((len(W), len(self.p_star)))
-            W_all[:, view.points] = W
+            W_all[:, points] = W
             W = W_all
         self.estimator.update(DepthObservation(
-            s_tilde=s_tilde, eps_true=view.eps_true, s_rate=view.space.error(lin.s, before.lin.s) / dt, regressor=W,
-            known_rate=before.lin.J_R.dot(v[3:]) + before.lin.s_f * f_rate, dt=dt, ds_dp=lin.ds_dp))
+            s_tilde=s_tilde, eps_true=view.eps_true, s_rate=view.obs.space.error(lin.s, model.s) / dt, regressor=W,
+            known_rate=known_rate, dt=dt, ds_dp=lin.ds_dp))

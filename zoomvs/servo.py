@@ -29,6 +29,7 @@ from .camera import ZoomCamera
 from .control import Command, Controller, StepInput
 from .depth import DepthEstimator
 from .errors import TargetLost
+from .jit import njit
 from .perception import Observation, Perception, homogeneous
 from .sensing import Frame
 from .spaces import FeatureSpace
@@ -68,6 +69,22 @@ def step_input(obs: Observation, s_tilde: np.ndarray, eps_hat: np.ndarray, J_cam
                      f=obs.f, delta=delta, dt=dt, t=t, f_home=f_home)
 
 
+@njit(cache=True)
+def _arm_twist(J: np.ndarray, q_before: np.ndarray, q: np.ndarray, dt: float, twist: np.ndarray) -> None:
+    """twist = J (q − q_before)/dt in place (J r × nv, q and q_before nv): the twist of an arm whose joints'
+    configurations are vector spaces, so that pin.difference is q − q_before, over a step dt."""
+    for r in range(J.shape[0]):
+        t = 0.0
+        for j in range(J.shape[1]):
+            t += J[r, j] * ((q[j] - q_before[j]) / dt)
+        twist[r] = t
+
+
+def _arm_twist_reference(J: np.ndarray, q_before: np.ndarray, q: np.ndarray, dt: float, twist: np.ndarray) -> None:
+    """The plain form of :func:`_arm_twist`."""
+    twist[:] = J.dot((q - q_before) / dt)
+
+
 class Servo:
     """Perception, depth estimator and controller composed. ``camera_jacobian`` gives J_cam (v_c = J_cam q̇,
     camera frame): a fixed 6×nv matrix for a free camera, or a :class:`~zoomvs.robot.Robot` whose
@@ -90,6 +107,10 @@ class Servo:
         else:
             self._robot, self._J_cam, nv = camera_jacobian, None, camera_jacobian.model.nv
             self._data = camera_jacobian.model.createData()
+            #: every joint's configuration space is a vector space (revolute, prismatic, …: no joint has
+            #: nq > nv, as a free-flyer, spherical or unbounded joint has), so pin.difference is q₁ − q₀
+            self._vector_space = camera_jacobian.model.nq == camera_jacobian.model.nv
+            self._nq = camera_jacobian.model.nq
         self.k = 0  #: control steps taken
         self.state: ServoState | None = None  #: of the latest step that servoed (not a wait)
         self.waiting = False  #: too few points in view at the latest step: the camera was held for a zoom-out
@@ -125,9 +146,9 @@ class Servo:
             return self._J_cam
         if q is None:
             raise ValueError("servo.step: an arm's servo needs its joint positions q")
-        model = self._robot.model
-        pin.computeJointJacobians(model, self._data, q)
-        return pin.getFrameJacobian(model, self._data, self._robot.camera_frame, pin.LOCAL)
+        # the camera frame's Jacobian alone (the joints that carry it), in one call: computeJointJacobians and
+        # getFrameJacobian's answer to rounding (the tests hold them to 1e-12), ≈ 2 µs less a step
+        return pin.computeFrameJacobian(self._robot.model, self._data, q, self._robot.camera_frame, pin.LOCAL)
 
     def step(self, frame: Frame | None, f_measured: float, q: np.ndarray | None = None,
              J_cam: np.ndarray | None = None) -> Command:
@@ -150,11 +171,13 @@ class Servo:
         inp = step_input(obs, s_tilde, eps_hat, J_cam, q, self.model, dt, self.f_star, (k - self._k_servo) * dt)
         cmd = self.controller.command(inp)
         twist = J_cam.dot(cmd.qdot)
-        if inp.delta == UNSEEN and not self._unseen:
+        unseen = inp.delta == UNSEEN
+        if unseen and not self._unseen:
             self.events.append(self._zoom_out_event(k * dt, len(self.perception.p_star) - len(obs.points),
                                                     cmd.f_rate, obs.f))
-        self._unseen = inp.delta == UNSEEN
-        self.perception.advance(k, obs, inp.J_p, twist, cmd.f_rate / obs.f)
+        self._unseen = unseen
+        if self.perception.motion is not None:  # the image is predicted between frames
+            self.perception.advance(k, obs, inp.J_p, twist, cmd.f_rate / obs.f)
         self._record(k, twist, cmd.f_rate)
         self.state = ServoState(k, s_tilde, inp, obs, eps_hat, cmd, twist)
         self.k = k + 1
@@ -162,13 +185,20 @@ class Servo:
 
     def _read_motion(self, k: int, q: np.ndarray | None, J_cam: np.ndarray) -> None:
         """An arm: the twist of step k − 1 as the arm moved it, J_cam(q_{k−1}) Δq / dt (a lagging arm
-        differs from its command)."""
+        differs from its command); Δq = q − q_{k−1} where every joint's configuration is a vector space
+        (:func:`_arm_twist`), else pin.difference."""
         if self._robot is None or q is None:
             return
+        q = np.array(q, dtype=float)  # a copy: the caller may change its q in place
+        if q.shape != (self._nq,):
+            raise ValueError(f"servo.step: q of shape {q.shape}; the arm has {self._nq} joint positions")
         if self._previous is not None:
             q_before, J_before = self._previous
-            self._twists[k - 1] = J_before @ (pin.difference(self._robot.model, q_before, q) / self.dt)
-        self._previous = (np.array(q, dtype=float), J_cam)
+            if self._vector_space:
+                _arm_twist(J_before, q_before, q, self.dt, self._twists[k - 1])
+            else:
+                self._twists[k - 1] = J_before.dot(pin.difference(self._robot.model, q_before, q) / self.dt)
+        self._previous = (q, J_cam)
 
     def _record(self, k: int, twist: np.ndarray, f_rate: float) -> None:
         if k == len(self._f_rates):
