@@ -50,7 +50,7 @@ class QPProblem(qpsolvers.Problem):
     repeated every control step."""
 
     def __init__(self, P: np.ndarray, q: np.ndarray, G: np.ndarray | None, h: np.ndarray | None,
-                 lb: np.ndarray, ub: np.ndarray) -> None:
+                 lb: np.ndarray | None, ub: np.ndarray | None) -> None:
         self.P, self.q, self.G, self.h, self.A, self.b, self.lb, self.ub = P, q, G, h, None, None, lb, ub
 
     def violation(self, x: np.ndarray) -> float:
@@ -117,8 +117,8 @@ def _daqp(problem: QPProblem, options: dict) -> tuple[np.ndarray | None, str]:
 def _daqp_wrapper(problem: QPProblem, options: dict) -> tuple[np.ndarray | None, str]:
     """:func:`_daqp` through ``daqp.solve``, daqp's Python interface: the plain form of the direct call."""
     n, G = len(problem.q), problem.G
-    G, h = (G, problem.h) if G is not None else (np.empty((0, n)), _NONE)
-    lb, ub = (problem.lb, problem.ub) if problem.lb is not None else (_NONE, _NONE)
+    G, h = (G, problem.h) if G is not None and problem.h is not None else (np.empty((0, n)), _NONE)
+    lb, ub = (problem.lb, problem.ub) if problem.lb is not None and problem.ub is not None else (_NONE, _NONE)
     b = np.empty((2, len(lb) + len(h)))  # rows bupper, blower
     _daqp_bounds(lb, ub, h, b)
     x, _, exitflag, _ = daqp.solve(problem.P, problem.q, G, b[0], b[1], **options)  # every row an inequality
@@ -150,9 +150,9 @@ def _scalar(problem: QPProblem) -> np.ndarray | None:
     P = problem.P[0, 0]
     if not P > 0:
         return None
-    lo, hi = (-np.inf, np.inf) if problem.lb is None else (problem.lb[0], problem.ub[0])
-    if problem.G is not None:
-        g, h = problem.G[:, 0], problem.h
+    lo, hi = (-np.inf, np.inf) if problem.lb is None or problem.ub is None else (problem.lb[0], problem.ub[0])
+    if problem.G is not None and problem.h is not None:
+        g, h = np.asarray(problem.G)[:, 0], problem.h
         up, down = g > 0, g < 0
         hi = np.minimum.reduce(h[up] / g[up], initial=hi)
         lo = np.maximum.reduce(h[down] / g[down], initial=lo)
@@ -178,7 +178,7 @@ def solve(problem: QPProblem, solvers: tuple[str, ...], tolerance: float = 1e-7,
             if name == "daqp" and not plain:
                 x, status = _daqp(problem, options)
             else:
-                solution = qpsolvers.solve_problem(problem, solver=name, **options)
+                solution = qpsolvers.solve_problem(problem, solver=name, **options)  # type: ignore[arg-type]  # qpsolvers types **kwargs narrowly
                 x, status = (solution.x if solution.found else None), "no solution found"
         except Exception as exc:  # a backend may raise on a numerically hard instance
             statuses.append(f"{name}: {type(exc).__name__}: {exc}")

@@ -33,7 +33,7 @@ class DepthObservation:
     """What the loop knows at step k about the motion over [k−1, k]."""
 
     s_tilde: np.ndarray  #: s_k − s* (m,)
-    eps_true: np.ndarray  #: true inverse depths at step k (n,), read only by :class:`TrueDepth`
+    eps_true: np.ndarray | None  #: true inverse depths at step k (n,), read only by :class:`TrueDepth` (a simulation's)
     s_rate: np.ndarray | None = None  #: measured (s_k − s_{k−1}) / dt, None at k = 0
     regressor: np.ndarray | None = None  #: W̄ = W(v_{k−1}) at step k−1 (m×n)
     known_rate: np.ndarray | None = None  #: depth-free part J_R ω + s_f ḟ over [k−1, k] (m,)
@@ -69,6 +69,8 @@ class TrueDepth(DepthEstimator):
     name = "true"
 
     def update(self, obs: DepthObservation) -> np.ndarray:
+        if obs.eps_true is None:
+            raise ValueError("true depth: the frame carries no true inverse depths (only a simulation's frames do)")
         self.eps = obs.eps_true.copy()
         return self.eps
 

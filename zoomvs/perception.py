@@ -156,12 +156,13 @@ class Perception:
         if frame is None and self.last is None:
             raise TargetLost(f"t = {k * self.dt:.2f} s: no frame with enough points in view yet")
         if frame is not None:
-            view = self._frame_view(frame, k if frame.k is None else frame.k)
-            self._update_depth(view, twists, f_rates)
-            self.last = view
+            delivered = self._frame_view(frame, k if frame.k is None else frame.k)
+            self._update_depth(delivered, twists, f_rates)
+            self.last = delivered
             if self.motion is not None:  # the prediction starts from this frame: older motion is not read again
-                self.motion = {i: M for i, M in self.motion.items() if i >= view.k}
+                self.motion = {i: M for i, M in self.motion.items() if i >= delivered.k}
         view = self.last
+        assert view is not None  # a frame was delivered now or at an earlier step (checked above)
         seen = view.obs
         if self.motion is not None and k > view.k:
             motion = self.motion[k] - self.motion[view.k]
@@ -210,7 +211,8 @@ class Perception:
         p_all, seen = _frame_rows(p_all)
         points = None if len(seen) == len(p_all) else seen
         key = self.every_point if points is None else tuple(points.tolist())
-        if key not in self.subsets:
+        if key not in self.subsets:  # a subset: the full set of points is always there
+            assert points is not None
             in_use = None if self.last is None else self.last.references
             try:
                 space = restrict(self.subsets[self.every_point][0], points, self.p_star, p_all, in_use)

@@ -102,6 +102,8 @@ class Servo:
         p_star = homogeneous(p_star)
         self.perception = Perception(space, p_star, model.intrinsics(f_star), model, estimator, dt,
                                      between_frames == "predict")
+        self._robot: Robot | None
+        self._J_cam: np.ndarray | None
         if isinstance(camera_jacobian, np.ndarray):
             self._robot, self._J_cam, nv = None, camera_jacobian, camera_jacobian.shape[1]
         else:
@@ -124,6 +126,7 @@ class Servo:
     def from_scenario(cls, sc: Scenario, J_cam: np.ndarray | None = None) -> Servo:
         """The servo of a scenario (a fresh depth estimator); for a free camera ``J_cam`` is its Jacobian
         (by default its plant's: the twist components its ``dofs`` command)."""
+        jacobian: np.ndarray | Robot
         if sc.robot is not None:
             jacobian = sc.robot
         else:
@@ -143,6 +146,7 @@ class Servo:
     def camera_jacobian(self, q: np.ndarray | None) -> np.ndarray:
         """J_cam at q (6×nv, camera frame; Pinocchio LOCAL for an arm)."""
         if self._robot is None:
+            assert self._J_cam is not None  # a free camera's, fixed at construction
             return self._J_cam
         if q is None:
             raise ValueError("servo.step: an arm's servo needs its joint positions q")
@@ -173,6 +177,7 @@ class Servo:
         twist = J_cam.dot(cmd.qdot)
         unseen = inp.delta == UNSEEN
         if unseen and not self._unseen:
+            assert obs.points is not None  # a point is out of view: the points in view are a subset
             self.events.append(self._zoom_out_event(k * dt, len(self.perception.p_star) - len(obs.points),
                                                     cmd.f_rate, obs.f))
         self._unseen = unseen

@@ -11,8 +11,8 @@ import copy
 import importlib
 import pkgutil
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 import pytest
@@ -471,7 +471,7 @@ def _outputs(result: object, args: tuple) -> list[np.ndarray]:
 def _check(name: str, case: Case, args: tuple, got: list[np.ndarray], want: list[np.ndarray]) -> None:
     assert len(got) == len(want), name
     tolerance = case.tolerance(args) if callable(case.tolerance) else case.tolerance
-    for k, (a, b) in enumerate(zip(got, want)):
+    for k, (a, b) in enumerate(zip(got, want, strict=True)):
         where = f"{name}: output {k}"
         assert a.shape == b.shape, f"{where}: shape {a.shape} against {b.shape}"
         if b.dtype.kind in "biu" or case.exact:

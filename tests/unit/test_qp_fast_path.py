@@ -10,6 +10,7 @@ import dataclasses
 import numpy as np
 import pytest
 from scipy.linalg import lapack
+from test_qp import _inputs
 
 import zoomvs.control.solver as solver_module
 from zoomvs.config import load_experiment
@@ -18,8 +19,6 @@ from zoomvs.control.linalg import MARGIN, RANK_TOLERANCE, householder, last_colu
 from zoomvs.control.qp import _decoupled_stage
 from zoomvs.control.tasks import _damping_reference, _normal_equations_reference
 from zoomvs.simulation import observe, simulate, step_input
-
-from test_qp import _inputs
 
 
 def _random_problem(rng: np.random.Generator, n: int, m: int, bounds: bool) -> QPProblem:

@@ -23,7 +23,7 @@ from .three_point import ThreePointSpace, normalized_condition
 
 
 def restrict(space: FeatureSpace, visible: np.ndarray, p_star: np.ndarray, p: np.ndarray,
-             current: tuple[int, int, int] | None = None) -> FeatureSpace:
+             current: tuple[int, ...] | None = None) -> FeatureSpace:
     """The space on the points ``visible`` (ascending indices into the target), for the desired image
     p* and the current image p (both of every point; only the visible rows of p are read). A three-point
     space keeps the ``current`` references (target indices) while they are visible, else its own, else
