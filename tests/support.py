@@ -67,3 +67,28 @@ def table_row(table: str, label: str) -> dict[str, str]:
         if row[first] == label:
             return {k: v for k, v in row.items() if k != first}
     raise KeyError(label)
+
+
+def decoupled_problem(rng: np.random.Generator, nv: int) -> dict:
+    """The arguments of the decoupled stage 2 (``control.qp._decoupled_stage``, but for its tolerance and
+    output) around a feasible x₁ = [q̇, ζ, σ]: J_cam, Ĵ of full rank, s_f = 0, H₂ = a positive definite q̇
+    block ⊕ the zoom weight ⊕ 0 (σ), visibility-like rows G = [R J_cam | g_ζ | −1] (moving with q̇ through
+    J_cam only), some bounds and rows active at x₁."""
+    nx, m = nv + 2, int(rng.integers(0, 30))
+    J, Js = rng.normal(size=(6, nv)), rng.normal(size=(int(rng.integers(6, 30)), 6)) * 10.0 ** rng.uniform(-1, 2)
+    L = rng.normal(size=(nv, nv))
+    H2 = np.zeros((nx, nx))
+    H2[:nv, :nv] = 1e-2 * L @ L.T + 1e-6 * np.eye(nv)
+    H2[nv, nv] = 1.0 + 1e-6
+    c2 = np.r_[1e-3 * rng.normal(size=nv), rng.normal(), 0.0]
+    x1 = np.r_[rng.normal(size=nv + 1), rng.exponential() if rng.random() < 0.5 else 0.0]
+    lb = np.r_[x1[:nv + 1] - np.where(rng.random(nv + 1) < 0.3, 0.0, rng.exponential(size=nv + 1)), 0.0]
+    ub = np.r_[x1[:nv + 1] + np.where(rng.random(nv + 1) < 0.3, 0.0, rng.exponential(size=nv + 1)), np.inf]
+    ub[rng.random(nv + 2) < 0.1] = np.inf
+    ub[:nv + 1] = np.where(ub[:nv + 1] == lb[:nv + 1], ub[:nv + 1] + 1.0, ub[:nv + 1])  # no fixed coordinate
+    G = np.empty((m, nx))
+    G[:, :nv] = rng.normal(size=(m, 6)) @ J
+    G[:, nv], G[:, nv + 1] = rng.normal(size=m), -1.0
+    h = G @ x1 + np.where(rng.random(m) < 0.3, 0.0, rng.exponential(size=m))
+    return dict(J=J, Js=Js, s_f=np.zeros(len(Js)), f=float(rng.uniform(0.005, 0.05)), H2=H2, c2=c2, x1=x1,
+                lb=lb, ub=ub, G=G, h=h)

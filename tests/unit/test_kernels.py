@@ -20,6 +20,7 @@ from numba.core.registry import CPUDispatcher
 
 import zoomvs
 import zoomvs.control
+from support import decoupled_problem
 from zoomvs.camera import ZoomCamera, pixel_jacobians
 from zoomvs.control.linalg import householder
 from zoomvs.spaces import normalized_condition
@@ -211,23 +212,8 @@ def _decoupled(rng: np.random.Generator) -> tuple:
     of the draws, with one of its certificates broken (pixel features, a rank-deficient Ĵ, a fixed joint, a
     row that moves with null(J_cam), a (q̇, ζ) term in H₂, 5 or 8 joints)."""
     nv = int(rng.choice((6, 7, 7, 7, 5, 8), p=(0.3, 0.2, 0.2, 0.2, 0.05, 0.05)))
-    nx, m = nv + 2, int(rng.integers(0, 30))
-    J, Js = rng.normal(size=(6, nv)), rng.normal(size=(int(rng.integers(6, 30)), 6)) * 10.0 ** rng.uniform(-1, 2)
-    L = rng.normal(size=(nv, nv))
-    H2 = np.zeros((nx, nx))
-    H2[:nv, :nv] = 1e-2 * L @ L.T + 1e-6 * np.eye(nv)
-    H2[nv, nv] = 1.0 + 1e-6
-    c2 = np.r_[1e-3 * rng.normal(size=nv), rng.normal(), 0.0]
-    x1 = np.r_[rng.normal(size=nv + 1), rng.exponential() if rng.random() < 0.5 else 0.0]
-    lb = np.r_[x1[:nv + 1] - np.where(rng.random(nv + 1) < 0.3, 0.0, rng.exponential(size=nv + 1)), 0.0]
-    ub = np.r_[x1[:nv + 1] + np.where(rng.random(nv + 1) < 0.3, 0.0, rng.exponential(size=nv + 1)), np.inf]
-    ub[rng.random(nx) < 0.1] = np.inf
-    ub[:nv + 1] = np.where(ub[:nv + 1] == lb[:nv + 1], ub[:nv + 1] + 1.0, ub[:nv + 1])  # no fixed coordinate
-    G = np.empty((m, nx))
-    G[:, :nv] = rng.normal(size=(m, 6)) @ J
-    G[:, nv], G[:, nv + 1] = rng.normal(size=m), -1.0
-    h = G @ x1 + np.where(rng.random(m) < 0.3, 0.0, rng.exponential(size=m))
-    s_f = np.zeros(len(Js))
+    a = decoupled_problem(rng, nv)
+    Js, s_f, H2, ub, lb, G, m = a["Js"], a["s_f"], a["H2"], a["ub"], a["lb"], a["G"], len(a["h"])
     broken = int(rng.integers(0, 15))
     if broken == 0:
         s_f[0] = 1e-3
@@ -239,7 +225,7 @@ def _decoupled(rng: np.random.Generator) -> tuple:
         G[0, :nv] = rng.normal(size=nv)
     elif broken == 4:
         H2[1, nv] = 1e-3
-    return J, Js, s_f, float(rng.uniform(0.005, 0.05)), H2, c2, x1, lb, ub, G, h, 1e-7, x1.copy()
+    return (*a.values(), 1e-7, a["x1"].copy())
 
 
 def _decoupled_scale(args: tuple, x: np.ndarray) -> float:

@@ -13,6 +13,7 @@ from scipy.linalg import lapack
 from test_qp import _inputs
 
 import zoomvs.control.solver as solver_module
+from support import decoupled_problem
 from zoomvs.config import load_experiment
 from zoomvs.control import QPError, QPProblem, solve
 from zoomvs.control.linalg import MARGIN, RANK_TOLERANCE, householder, last_column, ratio_bound
@@ -194,30 +195,6 @@ def test_ratio_bound_is_within_a_factor_r_below_the_singular_value_ratio():
     assert ratio_bound(np.zeros((6, 6))) == 0.0
 
 
-def _random_decoupled_problem(rng: np.random.Generator, nv: int) -> dict:
-    """The arguments of the decoupled stage 2 around a feasible x₁ = [q̇, ζ, σ]: J_cam, Ĵ of full rank,
-    s_f = 0, H₂ = a positive definite q̇ block ⊕ the zoom weight ⊕ 0 (σ), visibility-like rows
-    G = [R J_cam | g_ζ | −1] (moving with q̇ through J_cam only), some bounds and rows active at x₁."""
-    nx, m = nv + 2, int(rng.integers(0, 30))
-    J, Js = rng.normal(size=(6, nv)), rng.normal(size=(int(rng.integers(6, 30)), 6)) * 10.0 ** rng.uniform(-1, 2)
-    L = rng.normal(size=(nv, nv))
-    H2 = np.zeros((nx, nx))
-    H2[:nv, :nv] = 1e-2 * L @ L.T + 1e-6 * np.eye(nv)
-    H2[nv, nv] = 1.0 + 1e-6
-    c2 = np.r_[1e-3 * rng.normal(size=nv), rng.normal(), 0.0]
-    x1 = np.r_[rng.normal(size=nv + 1), rng.exponential() if rng.random() < 0.5 else 0.0]
-    lb = np.r_[x1[:nv + 1] - np.where(rng.random(nv + 1) < 0.3, 0.0, rng.exponential(size=nv + 1)), 0.0]
-    ub = np.r_[x1[:nv + 1] + np.where(rng.random(nv + 1) < 0.3, 0.0, rng.exponential(size=nv + 1)), np.inf]
-    ub[rng.random(nv + 2) < 0.1] = np.inf
-    ub[:nv + 1] = np.where(ub[:nv + 1] == lb[:nv + 1], ub[:nv + 1] + 1.0, ub[:nv + 1])  # no fixed coordinate
-    G = np.empty((m, nx))
-    G[:, :nv] = rng.normal(size=(m, 6)) @ J
-    G[:, nv], G[:, nv + 1] = rng.normal(size=m), -1.0
-    h = G @ x1 + np.where(rng.random(m) < 0.3, 0.0, rng.exponential(size=m))
-    return dict(J=J, Js=Js, s_f=np.zeros(len(Js)), f=float(rng.uniform(0.005, 0.05)), H2=H2, c2=c2, x1=x1,
-                lb=lb, ub=ub, G=G, h=h)
-
-
 def _decoupled(a: dict) -> tuple[np.ndarray, bool]:
     """:func:`_decoupled_stage` on the arguments ``a`` at the solver's tolerance: (x, whether it decoupled)."""
     x = a["x1"].copy()
@@ -247,7 +224,7 @@ def _plain_decoupled(a: dict) -> np.ndarray:
 def test_the_decoupled_stage_two_is_the_plain_one_on_random_problems(nv):
     rng = np.random.default_rng(22 + nv)
     for _ in range(300):
-        a = _random_decoupled_problem(rng, nv)
+        a = decoupled_problem(rng, nv)
         x, decoupled = _decoupled(a)
         assert decoupled and _agree(x, _plain_decoupled(a))
 
@@ -264,14 +241,14 @@ def test_the_decoupled_stage_two_declines_where_its_structure_does_not_hold():
         "a (q̇, ζ) term in H₂": lambda a: a["H2"].__setitem__((1, 7), 1e-3),
     }
     for label, change in changes.items():
-        a = _random_decoupled_problem(rng, 7)
+        a = decoupled_problem(rng, 7)
         while len(a["h"]) == 0:
-            a = _random_decoupled_problem(rng, 7)
+            a = decoupled_problem(rng, 7)
         assert _decoupled(a)[1], label
         change(a)
         assert not _decoupled(a)[1], label
     for nv in (5, 8):  # J_cam of rank 5, or two joint directions: not decoupled
-        assert not _decoupled(_random_decoupled_problem(rng, nv))[1]
+        assert not _decoupled(decoupled_problem(rng, nv))[1]
 
 
 @pytest.mark.parametrize("name", ["panda-qp-margin", "panda-qp-lens-limit", "ur5-qp-outside"])
