@@ -168,7 +168,7 @@ def pixel_jacobians(p: np.ndarray, K: np.ndarray, eps: np.ndarray) -> np.ndarray
 
 
 def pixel_jacobians_reference(p: np.ndarray, K: np.ndarray, eps: np.ndarray) -> np.ndarray:
-    """The plain form of :func:`pixel_jacobians`, as SPEC §2 writes it: J_i = (K L(m_i, ε_i))[:2] with L
+    """The plain form of :func:`pixel_jacobians`, as docs/method.md (M7) writes it: J_i = (K L(m_i, ε_i))[:2] with L
     homogeneous (3 × 6, its third row zero) and m_i = K⁻¹ p_i by LAPACK."""
     m = np.linalg.solve(K, p.T).T
     L = [np.vstack((interaction_matrix_reference(x, y, e), np.zeros(6))) for (x, y, _), e in zip(m, eps, strict=True)]
