@@ -163,6 +163,10 @@ class Servo:
         :class:`~zoomvs.errors.TargetLost` when too few points are in view at the lens's widest (or
         without a zoom-out policy), and the controller's QPError if no solver answered."""
         k, dt = self.k, self.dt
+        if self._robot is not None and q is not None:
+            q = np.array(q, dtype=float)  # a copy: the caller may change its q in place
+            if q.shape != (self._nq,):  # before Pinocchio reads it
+                raise ValueError(f"servo.step: q of shape {q.shape}; the arm has {self._nq} joint positions")
         J_cam = self.camera_jacobian(q) if J_cam is None else J_cam
         self._read_motion(k, q, J_cam)
         try:
@@ -194,9 +198,6 @@ class Servo:
         (:func:`_arm_twist`), else pin.difference."""
         if self._robot is None or q is None:
             return
-        q = np.array(q, dtype=float)  # a copy: the caller may change its q in place
-        if q.shape != (self._nq,):
-            raise ValueError(f"servo.step: q of shape {q.shape}; the arm has {self._nq} joint positions")
         if self._previous is not None:
             q_before, J_before = self._previous
             if self._vector_space:

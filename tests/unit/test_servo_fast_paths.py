@@ -71,12 +71,13 @@ def _close(x: np.ndarray, reference: np.ndarray) -> bool:
     return bool(np.max(np.abs(x - reference), initial=0.0) <= 1e-12 * max(1.0, np.max(np.abs(reference), initial=0.0)))
 
 
-def test_an_arm_servo_refuses_joint_positions_of_the_wrong_size():
-    """With J_cam given, Pinocchio does not read q before the servo does."""
+@pytest.mark.parametrize("given_J_cam", [False, True])
+def test_an_arm_servo_refuses_joint_positions_of_the_wrong_size(given_J_cam):
+    """The servo reads q before Pinocchio does, whether it computes J_cam or is given it."""
     sc = load_experiment("panda-qp").scenario
     servo = Servo.from_scenario(sc)
     q = sc.make_plant().q
-    J_cam = servo.camera_jacobian(q)
+    J_cam = servo.camera_jacobian(q) if given_J_cam else None
     p = np.full((len(sc.points_W), 2), 256.0)
     with pytest.raises(ValueError, match=r"servo.step: q of shape \(6,\); the arm has 7 joint positions"):
         servo.step(Frame(p, sc.f_start), sc.f_start, q=q[:6], J_cam=J_cam)
